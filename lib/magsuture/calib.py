@@ -1,0 +1,253 @@
+"""Find the Petri dish's inner rim in a video or image (``msx calibrate-dish``).
+
+Method: the per-pixel median of several frames removes the moving needle and
+most transient glare; a Hough circle transform on a downscaled copy proposes
+candidates; each candidate is refined to sub-pixel accuracy by finding, along
+``n_rays`` radial rays, the strongest brightness edge near the proposed radius,
+and fitting a circle to those edge points robustly (RANSAC over algebraic
+fits, then least squares on the inliers). Blood, tissue and glare hide parts
+of the rim; the rays they spoil become outliers. The quality score is the
+fraction of rays whose edge agrees with the fitted circle, weighted by edge
+contrast; below ``min_quality`` there is no convincing circle and the caller
+is told so instead of getting a wrong calibration.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from magsuture.errors import InputError
+from magsuture.frames import DISH_DIAMETER_MM, DishCalibration
+
+__all__ = ["DishDetectConfig", "DishDetection", "detect_dish", "median_frame", "fit_circle", "draw_dish_preview"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DishDetectConfig:
+    """Parameters of dish detection.
+
+    Attributes
+    ----------
+    min_radius_frac, max_radius_frac : float
+        Radius search range as a fraction of the image's shorter side.
+    n_rays : int
+        Radial rays used for the sub-pixel refinement.
+    search_frac : float
+        Half-width of the radial search window as a fraction of the radius.
+    inlier_px : float
+        Distance from the circle for an edge point to count as an inlier.
+    min_quality : float
+        Below this score no circle is reported.
+    max_frames : int
+        Frames sampled (evenly) for the median image.
+    """
+
+    min_radius_frac: float = 0.25
+    max_radius_frac: float = 0.62
+    n_rays: int = 360
+    search_frac: float = 0.12
+    inlier_px: float = 1.5
+    min_quality: float = 0.45
+    max_frames: int = 15
+    diameter_mm: float = DISH_DIAMETER_MM
+
+
+@dataclass(frozen=True)
+class DishDetection:
+    """A detected dish: the calibration, its score and the edge points used (for previews)."""
+
+    dish: DishCalibration
+    quality: float
+    edge_points: np.ndarray
+    inliers: np.ndarray
+
+
+def median_frame(frames: Iterable[np.ndarray], max_frames: int = 15, n_total: int | None = None) -> np.ndarray:
+    """Per-pixel median of up to ``max_frames`` frames sampled evenly from ``frames``.
+
+    Parameters
+    ----------
+    frames : iterable of numpy.ndarray (H, W, 3) uint8
+    n_total : int, optional
+        Length of ``frames`` when known, to sample evenly over the whole video.
+    """
+    step = max(1, (n_total or max_frames) // max_frames)
+    picked = []
+    for i, f in enumerate(frames):
+        if i % step == 0:
+            picked.append(f)
+            if len(picked) >= max_frames:
+                break
+    if not picked:
+        raise InputError("no frames to calibrate the dish on")
+    if len(picked) == 1:
+        return picked[0]
+    return np.median(np.stack(picked), axis=0).astype(np.uint8)
+
+
+def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares algebraic (Kasa) circle fit.
+
+    Parameters
+    ----------
+    points : numpy.ndarray, shape (N, 2), N >= 3
+
+    Returns
+    -------
+    center : numpy.ndarray, shape (2,)
+    radius : float
+    """
+    p = np.asarray(points, float)
+    mean = p.mean(axis=0)
+    q = p - mean  # centring keeps the normal equations well conditioned
+    a = np.column_stack([q, np.ones(len(q))])
+    b = (q ** 2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    center = sol[:2] / 2.0
+    radius = float(np.sqrt(max(sol[2] + center @ center, 0.0)))
+    return center + mean, radius
+
+
+def _edge_points(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Strongest radial edge along each ray near ``radius``; returns points (K,2) and strengths (K,)."""
+    h, w = gray.shape
+    angles = np.linspace(0, 2 * np.pi, cfg.n_rays, endpoint=False)
+    half = max(6.0, cfg.search_frac * radius)
+    radii = np.arange(radius - half, radius + half, 0.5)
+    cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    map_x = (center[0] + radii[None, :] * cos).astype(np.float32)
+    map_y = (center[1] + radii[None, :] * sin).astype(np.float32)
+    inside = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+    profiles = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR)
+    grad = np.abs(np.gradient(profiles, axis=1))
+    grad[~inside] = 0
+    k = np.argmax(grad, axis=1)
+    rows = np.arange(len(angles))
+    strength = grad[rows, k]
+    # Parabolic interpolation of the gradient peak for sub-sample accuracy.
+    k_lo, k_hi = np.clip(k - 1, 0, len(radii) - 1), np.clip(k + 1, 0, len(radii) - 1)
+    g0, g1, g2 = grad[rows, k_lo], strength, grad[rows, k_hi]
+    denom = g0 - 2 * g1 + g2
+    safe = np.where(np.abs(denom) > 1e-9, denom, 1.0)
+    offset = np.where(np.abs(denom) > 1e-9, 0.5 * (g0 - g2) / safe, 0.0).clip(-0.5, 0.5)
+    r_edge = radii[k] + offset * (radii[1] - radii[0])
+    pts = np.column_stack([center[0] + r_edge * cos[:, 0], center[1] + r_edge * sin[:, 0]])
+    valid = inside.all(axis=1) & (strength > 0)
+    # Edge strength relative to the typical gradient along the ray: a signal-to-noise ratio.
+    background = np.median(grad, axis=1) + 1e-6
+    return pts[valid], (strength / background)[valid]
+
+
+def _robust_circle(points: np.ndarray, inlier_px: float, rng: np.random.Generator, trials: int = 200) -> tuple[np.ndarray, float, np.ndarray]:
+    best = np.zeros(len(points), bool)
+    for _ in range(trials):
+        idx = rng.choice(len(points), 3, replace=False)
+        try:
+            c, r = fit_circle(points[idx])
+        except np.linalg.LinAlgError:
+            continue
+        resid = np.abs(np.linalg.norm(points - c, axis=1) - r)
+        inl = resid < inlier_px * 2
+        if inl.sum() > best.sum():
+            best = inl
+    if best.sum() < 3:
+        best[:] = True
+    for _ in range(3):  # refit on inliers, re-select
+        c, r = fit_circle(points[best])
+        resid = np.abs(np.linalg.norm(points - c, axis=1) - r)
+        best = resid < inlier_px
+        if best.sum() < 3:
+            break
+    return c, r, best
+
+
+def detect_dish(image_bgr: np.ndarray, config: DishDetectConfig = DishDetectConfig(), *, rng: np.random.Generator | None = None) -> DishDetection:
+    """Find the dish's inner rim in one (median) image.
+
+    Parameters
+    ----------
+    image_bgr : numpy.ndarray, shape (H, W, 3) uint8
+    config : DishDetectConfig
+
+    Returns
+    -------
+    DishDetection
+
+    Raises
+    ------
+    InputError
+        When no circle reaches ``config.min_quality``.
+    """
+    rng = rng or np.random.default_rng(0)
+    h, w = image_bgr.shape[:2]
+    gray = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY) if image_bgr.ndim == 3 else image_bgr
+    gray_f = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.5)
+    scale = 400.0 / max(h, w)
+    small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), 2.0)
+    # Stretch contrast so a faint rim (dark medium, dim light) still passes Canny.
+    lo, hi = np.percentile(small, (1, 99))
+    small = np.clip((small.astype(np.float32) - lo) * (255.0 / max(hi - lo, 1.0)), 0, 255).astype(np.uint8)
+    short = min(small.shape)
+    candidates = []
+    for param1, param2 in ((80, 40), (50, 25), (30, 15)):
+        circles = cv2.HoughCircles(
+            small, cv2.HOUGH_GRADIENT, dp=1.0, minDist=short / 8, param1=param1, param2=param2,
+            minRadius=int(config.min_radius_frac * short), maxRadius=int(config.max_radius_frac * short),
+        )
+        if circles is not None:
+            candidates.extend(circles[0][:6].tolist())
+        if len(candidates) >= 3:
+            break
+    if not candidates:
+        raise InputError("no circular dish rim found in the image (no Hough circle); give --center U V --radius R")
+    best: DishDetection | None = None
+    for cu, cv, r in candidates:
+        center = np.array([cu, cv]) / scale
+        radius = r / scale
+        # Two passes: the Hough circle is coarse; re-search around the first refinement.
+        for _ in range(2):
+            pts, strength = _edge_points(gray_f, center, radius, config)
+            if len(pts) < 0.2 * config.n_rays:
+                break
+            center, radius, inl = _robust_circle(pts, config.inlier_px, rng)
+        else:
+            snr = np.median(strength[inl]) if inl.any() else 0.0
+            # Score: share of rays agreeing with the circle, discounted for edges barely above noise.
+            quality = float(inl.sum() / config.n_rays * min(1.0, snr / 4.0))
+            if best is None or quality > best.quality:
+                dish = DishCalibration(
+                    center_px=(float(center[0]), float(center[1])), radius_px=float(radius),
+                    diameter_mm=config.diameter_mm, image_size=(w, h), quality=quality, method="hough+edge-fit",
+                )
+                best = DishDetection(dish, quality, pts, inl)
+    if best is None or best.quality < config.min_quality:
+        q = 0.0 if best is None else best.quality
+        raise InputError(
+            f"no convincing dish rim found (best quality {q:.2f} < {config.min_quality}); "
+            "check the image, or give --center U V --radius R"
+        )
+    return best
+
+
+def draw_dish_preview(image_bgr: np.ndarray, detection: DishDetection | None, dish: DishCalibration) -> np.ndarray:
+    """The image with the fitted circle, its centre, and the edge points (green inliers, red outliers)."""
+    out = image_bgr.copy()
+    c = (int(round(dish.center_px[0] * 16)), int(round(dish.center_px[1] * 16)))
+    cv2.circle(out, c, int(round(dish.radius_px * 16)), (0, 255, 255), 2, cv2.LINE_AA, shift=4)
+    cv2.drawMarker(out, (int(dish.center_px[0]), int(dish.center_px[1])), (0, 255, 255), cv2.MARKER_CROSS, 30, 2)
+    if detection is not None:
+        for p, ok in zip(detection.edge_points, detection.inliers):
+            cv2.circle(out, (int(p[0]), int(p[1])), 2, (0, 200, 0) if ok else (0, 0, 255), -1)
+    q = "manual" if dish.quality is None else f"quality {dish.quality:.2f}"
+    text = f"centre ({dish.center_px[0]:.1f}, {dish.center_px[1]:.1f}) px  radius {dish.radius_px:.1f} px  {q}"
+    cv2.putText(out, text, (20, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (0, 0, 0), 4, cv2.LINE_AA)
+    cv2.putText(out, text, (20, 40), cv2.FONT_HERSHEY_SIMPLEX, 0.9, (255, 255, 255), 2, cv2.LINE_AA)
+    return out

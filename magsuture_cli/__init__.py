@@ -1,0 +1,1 @@
+"""The ``msx`` command line: thin click adapters over :mod:`magsuture`."""

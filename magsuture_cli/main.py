@@ -1,0 +1,111 @@
+"""Root of the ``msx`` command: a click group that imports each subcommand only when it runs.
+
+Exit codes: 0 ok, 1 an error the user can fix (one line on stderr), 2 usage,
+130 interrupted. An unexpected error prints one line and the path of a file
+holding the full traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import os
+import sys
+import tempfile
+import time
+import traceback
+
+import click
+
+from magsuture import __version__
+from magsuture.errors import MsxError
+
+# name -> (module, one-line help). Only commands that work are listed.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "calibrate-dish": ("magsuture_cli.calibrate_dish", "Find the Petri dish in a video or image; write dish.yaml."),
+    "system": ("magsuture_cli.system", "Print versions and the compute device, for bug reports."),
+}
+
+
+class LazyGroup(click.Group):
+    """A group whose subcommands are imported on first use, so ``msx --help`` is instant."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        module = importlib.import_module(COMMANDS[name][0])
+        return module.command
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        rows = [(name, COMMANDS[name][1]) for name in self.list_commands(ctx)]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+def _setup_logging(verbose: int, quiet: int) -> None:
+    level = logging.WARNING - 10 * verbose + 10 * quiet
+    logging.basicConfig(
+        level=max(logging.DEBUG, min(logging.CRITICAL, level)),
+        format="%(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+        force=True,
+    )
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"], "show_default": True})
+@click.version_option(__version__, "--version", prog_name="msx")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (-vv for debug).")
+@click.option("-q", "--quiet", count=True, help="Less log output on stderr (errors only with -qq).")
+def cli(verbose: int, quiet: int) -> None:
+    """msx: localize a magnetic suture needle in camera images and steer it with electromagnets.
+
+    Each subcommand reads and writes files (YAML, HDF5, NPZ, MP4) that the next one
+    takes, so a lab can chain them in a shell script or a Makefile.
+    """
+    _setup_logging(verbose, quiet)
+
+
+def _write_crash_log() -> str:
+    fd, path = tempfile.mkstemp(prefix=f"msx-crash-{time.strftime('%Y%m%d-%H%M%S')}-", suffix=".log")
+    with os.fdopen(fd, "w") as f:
+        f.write(f"msx {__version__}, python {sys.version.split()[0]}\n")
+        f.write("command: " + " ".join(sys.argv) + "\n\n")
+        traceback.print_exc(file=f)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``msx`` console script; returns (and exits with) the exit code."""
+    try:
+        cli.main(args=argv, prog_name="msx", standalone_mode=False)
+        code = 0
+    except click.exceptions.Abort:
+        click.echo("msx: interrupted", err=True)
+        code = 130
+    except KeyboardInterrupt:
+        click.echo("msx: interrupted", err=True)
+        code = 130
+    except click.exceptions.Exit as exc:
+        code = exc.exit_code
+    except click.ClickException as exc:
+        exc.show()
+        code = exc.exit_code
+    except MsxError as exc:
+        click.echo(f"msx: error: {exc}", err=True)
+        code = 1
+    except BrokenPipeError:
+        code = 0
+    except Exception as exc:  # noqa: BLE001 - the last line of defence
+        path = _write_crash_log()
+        click.echo(f"msx: internal error: {exc.__class__.__name__}: {exc} (traceback in {path})", err=True)
+        code = 1
+    if argv is None:
+        sys.exit(code)
+    return code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
