@@ -23,6 +23,8 @@ from magsuture.errors import MsxError
 # name -> (module, one-line help). Only commands that work are listed.
 COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate-dish": ("magsuture_cli.calibrate_dish", "Find the Petri dish in a video or image; write dish.yaml."),
+    "build-masks": ("magsuture_cli.build_masks", "Turn labels.h5 files into a training set (dataset.h5)."),
+    "train": ("magsuture_cli.train", "Train the needle network on dataset.h5, cross-validated by video."),
     "system": ("magsuture_cli.system", "Print versions and the compute device, for bug reports."),
 }
 

@@ -1,0 +1,77 @@
+"""``msx train``: train the needle network on dataset.h5, cross-validated by video."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command("train")
+@click.argument("dataset", required=False, type=click.Path(dir_okay=False))
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="Run / model directory to write.")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
+              help="YAML whose keys mirror these options (preset, epochs, batch_size, lr, folds, fold, test_videos, seed, "
+                   "threads, device, amp, encoder_weights, max_steps, augment: {...}, loss: {...}); flags override it.")
+@click.option("--preset", default=None, help="Network configuration: paper (smp Unet mobilenet_v2), fast, tiny.  [default: paper]")
+@click.option("--epochs", type=int, default=None, help="Epochs.  [default: 20]")
+@click.option("--batch-size", type=int, default=None, help="Batch size.  [default: 4]")
+@click.option("--lr", type=float, default=None, help="RMSprop learning rate.  [default: 1e-4]")
+@click.option("--max-steps", type=int, default=None, help="Stop after this many optimiser steps (time-boxed runs).")
+@click.option("--folds", type=int, default=None, help="K of leave-k-out cross-validation by video (0: no test set).")
+@click.option("--fold", type=int, default=None, help="Which fold is held out (0..K-1).  [default: 0]")
+@click.option("--test-videos", multiple=True, help="Hold out these videos (names as in the dataset); repeatable.")
+@click.option("--seed", type=int, default=None, help="Seed of shuffling, augmentation and initialisation.  [default: 0]")
+@click.option("--threads", type=int, default=None, help="CPU threads for torch.")
+@click.option("--device", default=None, help="auto (CUDA when present), cpu, cuda, cuda:N.  [default: auto]")
+@click.option("--amp/--no-amp", default=None, help="Mixed precision (fp16 on CUDA, bf16 on CPU).")
+@click.option("--encoder-weights", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Local torchvision-format ImageNet MobileNetV2 state_dict to start the encoder from.")
+@click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
+@click.option("--import-smp", "import_smp", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Instead of training: convert a segmentation_models_pytorch checkpoint of Unet('mobilenet_v2') into --out.")
+@click.option("--name", default=None, help="Model name in the card [default: the --out folder's name].")
+def command(dataset, out, config_file, import_smp, resume, name, **flags) -> None:
+    """Train the U-Net (MobileNetV2 encoder) with its classification head on DATASET.
+
+    Dice + BCE loss, RMSprop, rotation and colour augmentation (paper Sec. III-A).
+    With --folds K the videos of fold --fold are never trained on and the
+    held-out metrics per category (IoU, precision, recall; bit accuracy,
+    precision, recall) go into the model card. Ctrl-C saves a checkpoint;
+    --resume continues it. Under torchrun, trains with DistributedDataParallel.
+    """
+    import json
+    import shlex
+    import sys
+
+    from magsuture.errors import InputError
+
+    if import_smp:
+        from magsuture.nn.io import import_smp_checkpoint
+
+        path = import_smp_checkpoint(import_smp, out)
+        click.echo(f"wrote msx model directory {path} from {import_smp}")
+        return
+    if not dataset:
+        raise click.UsageError("give a DATASET (dataset.h5 from msx build-masks), or --import-smp")
+    from magsuture.nn.train import TrainConfig, read_train_config, train_model
+
+    from magsuture_cli._common import progress_bar
+
+    values = read_train_config(config_file) if config_file else {}
+    for key, value in flags.items():
+        if value is None or (key == "test_videos" and not value):
+            continue
+        values[key] = tuple(value) if key == "test_videos" else value
+    config = TrainConfig.from_dict(values, source=config_file or "options")
+    import torch
+
+    device = "cuda" if (config.device == "auto" and torch.cuda.is_available()) else config.device
+    click.echo(f"training {config.preset} on {device} ({torch.get_num_threads() if not config.threads else config.threads} threads)", err=True)
+    reproduce = "msx " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    with progress_bar("train", None, unit="step") as advance:
+        result = train_model(dataset, out, config, resume=resume, name=name, progress=advance, reproduce=reproduce)
+    click.echo(f"trained {result.steps} steps ({result.epochs_done} epochs, {result.images_per_s:.1f} images/s); model in {result.out_dir}")
+    if result.metrics:
+        overall = result.metrics.get("overall", {})
+        click.echo("held-out: " + json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in overall.items()}))
+    elif not result.test_videos:
+        click.echo("no held-out videos (use --folds K or --test-videos): no metrics", err=True)

@@ -1,0 +1,91 @@
+"""Training loop: fold splits never leak a video, a short run lowers the loss, checkpoints resume."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from magsuture.errors import ConfigError, InputError
+from magsuture.formats.dataset import DatasetReader, DatasetWriter
+from magsuture.nn.io import load_model, read_model_card
+from magsuture.nn.train import TrainConfig, predict_dataset, split_folds, train_model
+
+torch.set_num_threads(1)
+
+
+def _tiny_dataset(path, *, n_videos=4, per_video=6, size=64, seed=0):
+    rng = np.random.default_rng(seed)
+    with DatasetWriter(path, size=size) as w:
+        for v in range(n_videos):
+            cat = "ABCD"[v % 4]
+            vi = w.add_video(f"vid{v}.mp4", f"vid{v}.labels.h5", cat)
+            for k in range(per_video):
+                img = rng.integers(60, 120, (size, size, 3), dtype=np.uint8)
+                mask = np.zeros((size, size), np.uint8)
+                theta = rng.uniform(-np.pi, np.pi)
+                c = np.array([size / 2, size / 2]) + rng.uniform(-8, 8, 2)
+                d = np.array([np.cos(theta), -np.sin(theta)]) * size * 0.3
+                p0, p1 = tuple(int(x) for x in c - d), tuple(int(x) for x in c + d)
+                cv2.line(img, p0, p1, (230, 230, 230), 3)
+                cv2.line(mask, p0, p1, 1, 3)
+                bits = np.array([np.sin(theta) > 0, np.cos(theta) < 0, 1, 1], np.uint8)
+                w.add_sample(image=img, mask=mask, bits=bits, theta=theta, present=True, video_index=vi, frame=k, category=cat)
+    return path
+
+
+def test_split_folds_partition_videos_and_balance_categories():
+    cats = list("AABBCCDDAB")
+    folds = split_folds(cats, 3, rng=np.random.default_rng(1))
+    flat = np.concatenate(folds)
+    assert sorted(flat.tolist()) == list(range(len(cats)))  # every video exactly once
+    for f in folds:
+        assert len({cats[i] for i in f}) >= 2
+    with pytest.raises(ConfigError):
+        split_folds(cats, 1, rng=np.random.default_rng(0))
+    with pytest.raises(InputError):
+        split_folds(cats[:2], 3, rng=np.random.default_rng(0))
+
+
+def test_held_out_videos_are_never_trained_on(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5")
+    result = train_model(ds, tmp_path / "run", TrainConfig(preset="tiny", epochs=1, batch_size=4, max_steps=1, test_videos=("vid1.mp4",)))
+    assert result.test_videos == ["vid1.mp4"]
+    assert "vid1.mp4" not in result.train_videos
+    card = read_model_card(tmp_path / "run")
+    assert card.card["data"]["samples_test"] == 6 and card.card["data"]["samples_train"] == 18
+
+
+def test_training_lowers_the_loss_and_checkpoint_resumes(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=2, per_video=4)
+    cfg = TrainConfig(preset="tiny", epochs=30, batch_size=4, lr=1e-3, max_steps=2, seed=3,
+                      augment=TrainConfig().augment.__class__(rotate_probability=0.0, color_probability=0.0))
+    with DatasetReader(ds) as reader:
+        idx = np.arange(len(reader))
+        truth = np.stack([reader.sample(int(i))["mask"] for i in idx]).astype(np.float32)
+
+        def loss_of(model):
+            m, _ = predict_dataset(model, reader, idx)
+            m = m.astype(np.float32)
+            return 1 - (2 * (m * truth).sum() + 1) / (m.sum() + truth.sum() + 1)
+
+        first = train_model(ds, tmp_path / "run", cfg)
+        assert first.steps == 2
+        before = loss_of(load_model(tmp_path / "run"))
+        # Resume the same run for more steps: it continues from step 2, not from scratch.
+        more = train_model(ds, tmp_path / "run", TrainConfig(**{**cfg.__dict__, "max_steps": 40}), resume=True)
+        assert more.steps == 40
+        after = loss_of(load_model(tmp_path / "run"))
+    assert after < before - 0.05
+
+
+def test_resume_without_checkpoint_is_refused(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
+    with pytest.raises(InputError, match="no checkpoint"):
+        train_model(ds, tmp_path / "run", TrainConfig(preset="tiny", max_steps=1), resume=True)
+
+
+def test_unknown_config_key_is_refused():
+    with pytest.raises(ConfigError, match="unknown key"):
+        TrainConfig.from_dict({"epochz": 3})
