@@ -1,0 +1,194 @@
+"""The localizer's parameters: one frozen dataclass with the paper's defaults."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from magsuture.errors import ConfigError
+from magsuture.formats.common import reject_unknown_keys
+from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM
+from magsuture.localize.clusters import DEFAULT_EPS, DEFAULT_MIN_SAMPLES
+from magsuture.localize.debias import DEFAULT_ALPHA, DEFAULT_THRESHOLD
+from magsuture.localize.needle_points import DEFAULT_LENGTH_FACTOR
+from magsuture.localize.preprocess import DEFAULT_CROP_MARGIN
+from magsuture.localize.tracking import TrackerConfig
+
+__all__ = ["LocalizerConfig"]
+
+_TRACKER_FIELDS = {f.name for f in dataclasses.fields(TrackerConfig)}
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """Every parameter of the localizer, with the paper's defaults where it gives them.
+
+    Pixel quantities are network-input pixels; the defaults suit the paper's
+    512 x 512 input with a dish of ~85 mm filling the crop (~6 px/mm, a needle
+    ~4.3 px wide and ~141 px long).
+
+    Attributes
+    ----------
+    input_size : int
+        Network input side (paper: 512).
+    crop_px : int or None
+        Crop side in frame pixels; None = dish diameter plus ``crop_margin``
+        (paper: 1024 for a dish of radius ~512 px).
+    crop_margin : float
+        Margin of the default crop.
+    mask_threshold : float
+        Probability above which a pixel is needle (0.5).
+    dbscan_eps : float
+        DBSCAN radius, pixels (3).
+    dbscan_min_samples : int
+        DBSCAN core count, itself included (5).
+    cluster_method : str
+        ``"grid"`` (fast) or ``"sklearn"`` (reference); same clusters.
+    n_min_factor : float
+        ``N_min = n_min_factor * (needle width in px)^2`` (paper: 1).
+    ransac_residual_threshold : float
+        Largest inlier distance to the line, pixels (3: the needle's half width plus segmentation slack).
+    ransac_max_trials : int
+        Most RANSAC hypotheses (200).
+    ransac_stop_probability : float
+        Early-stop confidence of RANSAC (0.999).
+    drop_small_after_ransac : bool
+        Drop clusters left with fewer than ``N_min`` inliers before Algorithm 1
+        (a look-alike crossing the needle's line leaves a few inliers that could
+        stretch the needle; the paper's rule for clusters, applied once more).
+    refit_needle_line : bool
+        Refit the line by least squares on the final needle points (RANSAC's
+        line was fitted to the inliers of every cluster).
+    length_factor : float
+        Algorithm 1's bound in needle lengths (paper: 1.1).
+    endpoint_extension_px : float
+        Each visible end moved outward by this much (0: the masks the network
+        learns from are drawn with ``cv2.fillPoly``, whose extreme pixel centres
+        already lie 0.3 +- 0.3 px beyond the true end for a needle-wide bar).
+    visibility_threshold : float
+        ``tip_visible``/``tail_visible`` above it mean visible (0.5).
+    debias : bool
+        Use the bias map (paper: yes).
+    debias_alpha : float
+        Bias moving-average weight (0.05; see :mod:`magsuture.localize.debias`).
+    debias_threshold : float
+        Pixels with a larger bias are removed (paper: 0.1).
+    debias_band_widths : float
+        Mask pixels within this many needle widths of the detected needle's axis
+        count as the needle's (not false positives) in the bias update.
+    needle_length_mm, needle_diameter_mm : float
+        The needle (paper: 23.5 mm, 0.7176 mm).
+    tracking : bool
+        Run flip correction and, with ``kalman``, the Kalman filter.
+    flip_correction ... default_dt_s
+        :class:`magsuture.localize.tracking.TrackerConfig`.
+    """
+
+    input_size: int = 512
+    crop_px: int | None = None
+    crop_margin: float = DEFAULT_CROP_MARGIN
+    mask_threshold: float = 0.5
+    dbscan_eps: float = DEFAULT_EPS
+    dbscan_min_samples: int = DEFAULT_MIN_SAMPLES
+    cluster_method: str = "grid"
+    n_min_factor: float = 1.0
+    ransac_residual_threshold: float = 3.0
+    ransac_max_trials: int = 200
+    ransac_stop_probability: float = 0.999
+    drop_small_after_ransac: bool = True
+    refit_needle_line: bool = True
+    length_factor: float = DEFAULT_LENGTH_FACTOR
+    endpoint_extension_px: float = 0.0
+    visibility_threshold: float = 0.5
+    debias: bool = True
+    debias_alpha: float = DEFAULT_ALPHA
+    debias_threshold: float = DEFAULT_THRESHOLD
+    debias_band_widths: float = 1.0
+    needle_length_mm: float = NEEDLE_LENGTH_MM
+    needle_diameter_mm: float = NEEDLE_DIAMETER_MM
+    tracking: bool = True
+    flip_correction: bool = True
+    flip_threshold_deg: float = 120.0
+    flip_memory_s: float = 0.5
+    flip_max_consecutive: int = 15
+    kalman: bool = True
+    position_std_mm: float = 0.5
+    theta_std_deg: float = 2.0
+    accel_std_mm_s2: float = 200.0
+    angular_accel_std_deg_s2: float = 3000.0
+    gate_chi2: float = 16.27
+    max_coast_frames: int = 10
+    max_rejections: int = 5
+    guess_std_factor: float = 4.0
+    initial_speed_std_mm_s: float = 20.0
+    initial_turn_rate_std_deg_s: float = 120.0
+    default_dt_s: float = 1.0 / 60.0
+
+    def __post_init__(self) -> None:
+        def bad(name: str, want: str) -> ConfigError:
+            return ConfigError(f"localizer option {name}: found {getattr(self, name)!r}; expected {want}")
+
+        if int(self.input_size) < 16:
+            raise bad("input_size", "an integer of at least 16 pixels")
+        if self.crop_px is not None and int(self.crop_px) < 1:
+            raise bad("crop_px", "a positive number of frame pixels or null")
+        for name in ("mask_threshold", "visibility_threshold", "debias_threshold"):
+            if not (0.0 <= float(getattr(self, name)) < 1.0):
+                raise bad(name, "a number in [0, 1)")
+        for name in (
+            "dbscan_eps",
+            "ransac_residual_threshold",
+            "length_factor",
+            "needle_length_mm",
+            "needle_diameter_mm",
+            "n_min_factor",
+            "debias_band_widths",
+        ):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v > 0):
+                raise bad(name, "a positive number")
+        if not (0.0 < float(self.debias_alpha) <= 1.0):
+            raise bad("debias_alpha", "a number in (0, 1]")
+        if not (0.0 < float(self.ransac_stop_probability) < 1.0):
+            raise bad("ransac_stop_probability", "a number in (0, 1)")
+        if not (float(self.crop_margin) >= 0.0):
+            raise bad("crop_margin", "a non-negative fraction")
+        if not math.isfinite(float(self.endpoint_extension_px)):
+            raise bad("endpoint_extension_px", "a finite number of pixels")
+        for name in ("dbscan_min_samples", "ransac_max_trials"):
+            if int(getattr(self, name)) < 1:
+                raise bad(name, "an integer of at least 1")
+        if self.cluster_method not in ("grid", "sklearn"):
+            raise bad("cluster_method", "'grid' or 'sklearn'")
+        if self.cluster_method == "grid" and float(self.dbscan_eps) < math.sqrt(2.0):
+            raise bad("dbscan_eps", "at least 1.415 px for cluster_method 'grid' (or use 'sklearn')")
+        self.tracker_config()  # validates the tracking options
+
+    def tracker_config(self) -> TrackerConfig:
+        """The tracking options as a :class:`TrackerConfig`."""
+        return TrackerConfig(**{name: getattr(self, name) for name in _TRACKER_FIELDS})
+
+    def to_mapping(self) -> dict[str, Any]:
+        """Plain ``{option: value}`` (for YAML/JSON beside an output)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_mapping(cls, mapping: Mapping[str, Any], *, source: str = "localizer config") -> "LocalizerConfig":
+        """Options from a mapping (e.g. a YAML file); unknown keys are refused.
+
+        Parameters
+        ----------
+        mapping : mapping
+            Any subset of the fields; the rest keep their defaults.
+        source : str
+            Named in error messages (the file).
+        """
+        names = tuple(f.name for f in dataclasses.fields(cls))
+        reject_unknown_keys(source, mapping, names)
+        try:
+            return cls(**dict(mapping))
+        except (TypeError, ValueError) as exc:  # ConfigError is a ValueError
+            raise ConfigError(f"{source}: {exc}") from None

@@ -1,0 +1,410 @@
+"""The localizer: frame -> network -> mask -> needle pose (paper Sec. III), frame after frame.
+
+Per frame (:meth:`Localizer.process`): pre-process (crop, circle mask, resize,
+normalise), run the network (any ``runner``), threshold the mask, remove the
+bias map's pixels, cluster with DBSCAN and drop clusters below ``N_min``, fit a
+line with RANSAC, grow the needle from the largest cluster (Algorithm 1), take
+the extreme points along the line as the visible ends, resolve heading and
+centre with the class bits, then track (flip correction, Kalman filter).
+
+The mask-to-pose half is the pure function :func:`localize_mask` (and
+:func:`analyse_mask`, which also returns the intermediate results).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from magsuture.errors import InputError
+from magsuture.frames import DishCalibration
+from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
+from magsuture.localize.config import LocalizerConfig
+from magsuture.localize.correction import correct_pose
+from magsuture.localize.debias import BiasMap
+from magsuture.localize.needle_points import NeedlePoints, extreme_points_along, grow_needle_points
+from magsuture.localize.preprocess import NetGeometry, Preprocessor
+from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
+from magsuture.localize.result import STAGE_NAMES, LocalizationResult, PoseEstimate, Status, TrackStatus
+from magsuture.localize.tracking import Tracker
+
+__all__ = [
+    "LocalizerConfig",
+    "MaskAnalysis",
+    "Runner",
+    "analyse_mask",
+    "localize_mask",
+    "Localizer",
+    # re-exported from magsuture.localize.result and .config
+    "PoseEstimate",
+    "LocalizationResult",
+    "Status",
+    "TrackStatus",
+    "STAGE_NAMES",
+]
+
+log = logging.getLogger(__name__)
+
+Runner = Callable[[np.ndarray], "tuple[np.ndarray, np.ndarray]"]
+"""The network: a normalised float32 batch (1, 3, S, S) -> (mask_prob (1, S, S), bits (1, 4))."""
+
+
+@dataclass(frozen=True, eq=False)
+class MaskAnalysis:
+    """Everything :func:`analyse_mask` found on the way to a pose (network-input pixels).
+
+    Attributes
+    ----------
+    estimate : PoseEstimate
+    mask : numpy.ndarray of bool, shape (S, S)
+        The thresholded mask, before debiasing.
+    debiased : numpy.ndarray of bool, shape (S, S)
+        After removing the bias map's pixels.
+    clusters : Clusters or None
+    line : LineFit or None
+        RANSAC's line.
+    needle : NeedlePoints or None
+        Algorithm 1's points.
+    used_pixels : numpy.ndarray of bool, shape (S, S), or None
+        Mask pixels belonging to the detected needle (for the bias map).
+    ends_net : numpy.ndarray, shape (2, 2), or None
+        Visible ends ``[tail side, tip side]`` in network pixels.
+    n_min : int
+        The cluster/inlier threshold used.
+    """
+
+    estimate: PoseEstimate
+    mask: np.ndarray
+    debiased: np.ndarray
+    clusters: Clusters | None = None
+    line: LineFit | None = None
+    needle: NeedlePoints | None = None
+    used_pixels: np.ndarray | None = None
+    ends_net: np.ndarray | None = None
+    n_min: int = 0
+
+
+def _as_mask(mask_prob: np.ndarray, size: int) -> np.ndarray:
+    prob = np.asarray(mask_prob)
+    while prob.ndim > 2 and prob.shape[0] == 1:
+        prob = prob[0]
+    if prob.shape != (size, size):
+        raise InputError(
+            f"network mask has shape {np.shape(mask_prob)}; expected ({size}, {size}) or (1, {size}, {size}) "
+            f"for input_size {size}: does the model's input size match the localizer's?"
+        )
+    return prob
+
+
+def _as_bits(bits: np.ndarray) -> np.ndarray:
+    b = np.asarray(bits, dtype=float).reshape(-1)
+    if b.size != 4:
+        raise InputError(f"network bits have shape {np.shape(bits)}; expected (4,) or (1, 4): angle_up, angle_left, tip_visible, tail_visible")
+    return b
+
+
+def _segment_band(points: np.ndarray, a: np.ndarray, b: np.ndarray, half_width: float) -> np.ndarray:
+    """Which points (N, 2) lie within ``half_width`` of the segment a-b."""
+    ab = b - a
+    L2 = float(ab @ ab)
+    t = np.clip(((points - a) @ ab) / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(points))
+    d = points - (a + t[:, None] * ab)
+    return np.einsum("ij,ij->i", d, d) <= half_width * half_width
+
+
+def analyse_mask(
+    mask_prob: np.ndarray,
+    bits: np.ndarray,
+    geometry: NetGeometry,
+    config: LocalizerConfig = LocalizerConfig(),
+    *,
+    bias: BiasMap | None = None,
+    rng: np.random.Generator,
+) -> MaskAnalysis:
+    """The localization and error-correction steps of one mask, with intermediate results.
+
+    Parameters
+    ----------
+    mask_prob : numpy.ndarray, shape (S, S) or (1, S, S)
+        Needle probabilities in network-input pixels.
+    bits : numpy.ndarray, shape (4,) or (1, 4)
+        ``angle_up, angle_left, tip_visible, tail_visible`` in [0, 1].
+    geometry : NetGeometry
+        Network <-> frame pixels and the dish (pixels <-> mm).
+    config : LocalizerConfig
+    bias : BiasMap, optional
+        Applied (not updated) when given.
+    rng : numpy.random.Generator
+        For RANSAC.
+
+    Returns
+    -------
+    MaskAnalysis
+
+    Raises
+    ------
+    InputError
+        Mask or bits of the wrong shape (a model/config mismatch, not a frame failure).
+    """
+    clock = time.perf_counter
+    timings: dict[str, float] = {}
+    t0 = clock()
+    prob = _as_mask(mask_prob, geometry.input_size)
+    b = _as_bits(bits)
+    mask = prob > config.mask_threshold
+    t1 = clock()
+    timings["threshold"] = (t1 - t0) * 1e3
+    debiased = bias.apply(mask).copy() if bias is not None else mask
+    n_raw, n_kept = int(np.count_nonzero(mask)), int(np.count_nonzero(debiased))
+    t2 = clock()
+    timings["debias"] = (t2 - t1) * 1e3
+
+    def fail(status: Status, reason: str, **extra: Any) -> MaskAnalysis:
+        est = PoseEstimate.failure(status, reason, bits=b, n_points=extra.pop("n_points", 0), timings_ms=timings)
+        return MaskAnalysis(estimate=est, mask=mask, debiased=debiased, n_min=n_min, **extra)
+
+    width_px = geometry.length_mm_to_net_px(config.needle_diameter_mm)
+    length_px = geometry.length_mm_to_net_px(config.needle_length_mm)
+    n_min = n_min_from_width(width_px, config.n_min_factor)
+    if n_kept == 0:
+        if n_raw:
+            return fail(Status.NO_MASK_PIXELS, f"the bias map removed all {n_raw} mask pixels")
+        return fail(Status.NO_MASK_PIXELS, f"no pixel above the mask threshold {config.mask_threshold:g}")
+
+    clusters = cluster_mask(
+        debiased,
+        eps=config.dbscan_eps,
+        min_samples=config.dbscan_min_samples,
+        min_cluster_size=n_min,
+        method=config.cluster_method,
+    )
+    t3 = clock()
+    timings["cluster"] = (t3 - t2) * 1e3
+    if clusters.n_clusters == 0:
+        return fail(
+            Status.NO_CLUSTER,
+            f"{n_kept} mask pixels: {clusters.n_noise} DBSCAN noise, {clusters.n_small} cluster(s) below N_min={n_min}",
+            clusters=clusters,
+        )
+
+    line = fit_line_ransac(
+        clusters.points,
+        residual_threshold=config.ransac_residual_threshold,
+        max_trials=config.ransac_max_trials,
+        min_inliers=n_min,
+        rng=rng,
+        stop_probability=config.ransac_stop_probability,
+    )
+    t4 = clock()
+    timings["ransac"] = (t4 - t3) * 1e3
+    if not line:
+        status = Status.TOO_FEW_INLIERS if line.failure == "too_few_inliers" else Status.RANSAC_FAILED
+        return fail(status, f"RANSAC: {line.reason}", clusters=clusters, line=line, n_points=line.n_inliers)
+
+    inlier_clusters = [clusters.points[(clusters.labels == k) & line.inliers] for k in range(clusters.n_clusters)]
+    if config.drop_small_after_ransac:
+        big = [c if len(c) >= n_min else c[:0] for c in inlier_clusters]
+        if any(len(c) for c in big):
+            inlier_clusters = big
+    needle = grow_needle_points(inlier_clusters, needle_length_px=length_px, length_factor=config.length_factor)
+    if config.refit_needle_line and len(needle.points) >= 2:
+        point, direction = fit_line_lsq(needle.points)
+    else:
+        point, direction = line.point, line.direction
+    end_lo, end_hi = extreme_points_along(needle.points, point, direction, extension_px=config.endpoint_extension_px)
+    t5 = clock()
+    timings["needle_points"] = (t5 - t4) * 1e3
+
+    ends_net = np.stack([end_lo, end_hi])
+    ends_px = geometry.net_to_frame(ends_net)
+    ends_mm = geometry.dish.px_to_mm(ends_px)
+    corr = correct_pose(
+        ends_mm[0], ends_mm[1], b, needle_length_mm=config.needle_length_mm, visibility_threshold=config.visibility_threshold
+    )
+    if corr.flipped:
+        ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
+    if corr.guessed:
+        status, reason = Status.BOTH_ENDS_HIDDEN_GUESS, "neither end visible: centre is the midpoint of the visible part"
+    else:
+        status, reason = Status.OK, ""
+    t6 = clock()
+    timings["correction"] = (t6 - t5) * 1e3
+    used = None
+    if bias is not None:
+        # The needle's pixels for the bias update: every mask pixel near its visible axis.
+        nz = cv2.findNonZero(mask.view(np.uint8)).reshape(-1, 2)
+        near = _segment_band(nz.astype(float), ends_net[0], ends_net[1], config.debias_band_widths * width_px)
+        used = np.zeros_like(mask)
+        used[nz[near, 1], nz[near, 0]] = True
+        timings["debias"] += (clock() - t6) * 1e3
+    estimate = PoseEstimate.from_mm(
+        geometry.dish,
+        corr.center_mm,
+        corr.theta,
+        needle_length_mm=config.needle_length_mm,
+        status=status,
+        reason=reason,
+        bits=b,
+        n_points=len(needle.points),
+        seen_ends_px=ends_px,
+        basis=corr.basis,
+        timings_ms=timings,
+    )
+    return MaskAnalysis(
+        estimate=estimate,
+        mask=mask,
+        debiased=debiased,
+        clusters=clusters,
+        line=line,
+        needle=needle,
+        used_pixels=used,
+        ends_net=ends_net,
+        n_min=n_min,
+    )
+
+
+def localize_mask(
+    mask_prob: np.ndarray,
+    bits: np.ndarray,
+    geometry: NetGeometry,
+    config: LocalizerConfig = LocalizerConfig(),
+    *,
+    bias: BiasMap | None = None,
+    rng: np.random.Generator,
+) -> PoseEstimate:
+    """The needle's pose from one network output (pure: ``bias`` is read, never updated).
+
+    Parameters
+    ----------
+    mask_prob : numpy.ndarray, shape (S, S) or (1, S, S)
+        Needle probabilities in network-input pixels.
+    bits : numpy.ndarray, shape (4,) or (1, 4)
+        ``angle_up, angle_left, tip_visible, tail_visible``.
+    geometry : NetGeometry
+        e.g. ``NetGeometry.around(dish, 512)`` or ``Preprocessor.geometry``.
+    config : LocalizerConfig
+    bias : BiasMap, optional
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    PoseEstimate
+        Pixel coordinates in the ORIGINAL frame.
+    """
+    return analyse_mask(mask_prob, bits, geometry, config, bias=bias, rng=rng).estimate
+
+
+class Localizer:
+    """Frame-by-frame needle localization with debiasing and tracking.
+
+    Parameters
+    ----------
+    dish : DishCalibration
+        The video's dish (crop, mask, millimetres).
+    runner : callable
+        The network: float32 batch (1, 3, S, S), ImageNet-normalised RGB ->
+        ``(mask_prob (1, S, S), bits (1, 4))`` numpy arrays in [0, 1].
+    config : LocalizerConfig
+    rng : numpy.random.Generator
+        For RANSAC.
+
+    Notes
+    -----
+    The bias map lives in network-input pixels of the fixed dish crop; call
+    :meth:`reset` between videos.
+    """
+
+    def __init__(
+        self, dish: DishCalibration, runner: Runner, config: LocalizerConfig = LocalizerConfig(), *, rng: np.random.Generator
+    ) -> None:
+        self.dish = dish
+        self.runner = runner
+        self.config = config
+        self.rng = rng
+        self.preprocessor = Preprocessor(dish, config.input_size, config.crop_px, crop_margin=config.crop_margin)
+        s = config.input_size
+        self.bias = BiasMap((s, s), config.debias_alpha, config.debias_threshold) if config.debias else None
+        self.tracker = (
+            Tracker(dish, config.tracker_config(), needle_length_mm=config.needle_length_mm)
+            if config.tracking and (config.flip_correction or config.kalman)
+            else None
+        )
+        self.last_analysis: MaskAnalysis | None = None
+
+    @property
+    def geometry(self) -> NetGeometry:
+        return self.preprocessor.geometry
+
+    def reset(self) -> None:
+        """Forget the bias map and the track (a new video)."""
+        if self.bias is not None:
+            self.bias.reset()
+        if self.tracker is not None:
+            self.tracker.reset()
+        self.last_analysis = None
+
+    def process(self, frame_bgr: np.ndarray, frame_index: int, time_s: float) -> LocalizationResult:
+        """Localize the needle in one frame.
+
+        Parameters
+        ----------
+        frame_bgr : numpy.ndarray, uint8, shape (H, W, 3)
+            The frame in OpenCV's BGR order (a frame that is not, e.g. None from a
+            failed decode, gives a ``FRAME_ERROR`` estimate, not an exception).
+        frame_index : int
+        time_s : float
+            Timestamp (drives the tracker's time step).
+
+        Returns
+        -------
+        LocalizationResult
+        """
+        clock = time.perf_counter
+        t0 = clock()
+        timings: dict[str, float] = {k: 0.0 for k in STAGE_NAMES}
+        try:
+            pre = self.preprocessor(frame_bgr)
+        except InputError as exc:
+            raw = PoseEstimate.failure(Status.FRAME_ERROR, str(exc))
+            self.last_analysis = None
+            pre = None
+        t1 = clock()
+        timings["preprocess"] = (t1 - t0) * 1e3
+        if pre is not None:
+            mask_prob, bits = self.runner(pre.batch)
+            t2 = clock()
+            timings["network"] = (t2 - t1) * 1e3
+            analysis = analyse_mask(mask_prob, bits, self.geometry, self.config, bias=self.bias, rng=self.rng)
+            self.last_analysis = analysis
+            raw = analysis.estimate
+            timings.update(raw.timings_ms)
+            if self.bias is not None and raw.status == Status.OK and analysis.used_pixels is not None:
+                t3 = clock()
+                self.bias.update(analysis.mask, analysis.used_pixels)
+                timings["debias"] += (clock() - t3) * 1e3
+        t4 = clock()
+        if self.tracker is not None:
+            out = self.tracker.update(raw, time_s)
+            filtered, track_status, flipped = out.pose, out.status, out.flipped
+        else:
+            filtered, track_status, flipped = raw, TrackStatus.OFF, False
+        t5 = clock()
+        timings["tracking"] = (t5 - t4) * 1e3
+        timings["total"] = (t5 - t0) * 1e3
+        if not raw.detected:
+            log.debug("frame %d: %s (%s)", frame_index, raw.status.name, raw.reason)
+        return LocalizationResult(
+            frame_index=int(frame_index),
+            time_s=float(time_s),
+            raw=raw,
+            filtered=filtered,
+            track_status=track_status,
+            flip_corrected=flipped,
+            timings_ms=timings,
+        )

@@ -1,0 +1,113 @@
+"""``msx localize-video``: needle pose in every frame of recorded videos -> poses.h5."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+def _parse_frames(spec: str | None) -> tuple[int, int | None]:
+    if not spec:
+        return 0, None
+    try:
+        a, _, b = spec.partition("-")
+        start = int(a) if a else 0
+        stop = int(b) + 1 if b else None
+    except ValueError:
+        raise click.BadParameter(f"'{spec}': expected a range like 0-500, 100- or -500", param_hint="--frames") from None
+    if stop is not None and stop <= start:
+        raise click.BadParameter(f"'{spec}': the range is empty", param_hint="--frames")
+    return start, stop
+
+
+@click.command("localize-video")
+@click.argument("videos", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="poses.h5 to write (one video) [default: VIDEO stem + .poses.h5].")
+@click.option("--out-dir", type=click.Path(file_okay=False), default=None, help="Folder for one poses file per video (several videos).")
+@click.option("--dish", type=click.Path(dir_okay=False, exists=True), default=None, help="dish.yaml from calibrate-dish [default: calibrate automatically, with a warning].")
+@click.option("--model", default=None, help="Model directory or name under models/ [default: the shipped model].")
+@click.option("--config", "config_file", type=click.Path(dir_okay=False, exists=True), default=None, help="YAML of localizer options (LocalizerConfig keys).")
+@click.option("--frames", default=None, help="Frame range, e.g. 0-500 (inclusive), 100- or -500.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted poses file after its last frame.")
+@click.option("--overlay", type=click.Path(dir_okay=False), default=None, help="Annotated video (mask, line, tip/tail, status); with several videos, a folder.")
+@click.option("--debug-dir", type=click.Path(file_okay=False), default=None, help="Save each stage's image for the --debug-frames.")
+@click.option("--debug-frames", default="0", help="Comma-separated frames (or 'all') for --debug-dir.")
+@click.option("--backend", type=click.Choice(["auto", "torch", "onnx"]), default="auto", help="Inference runtime.")
+@click.option("--device", default="auto", help="auto, cpu, cuda, cuda:N.")
+@click.option("--threads", type=int, default=None, help="Inference threads [default: all cores].")
+@click.option("--no-tracking", is_flag=True, help="Raw per-frame poses only (no flip correction or Kalman filter).")
+def command(videos, out, out_dir, dish, model, config_file, frames, resume, overlay, debug_dir, debug_frames, backend, device, threads, no_tracking) -> None:
+    """Localize the needle in every frame of VIDEOS and write poses.h5 files.
+
+    Pipeline (paper Sec. III): crop and mask the dish, the network's mask and
+    bits, debiasing, DBSCAN, RANSAC, Algorithm 1, tip/tail correction, then
+    flip correction and a Kalman filter across frames. Rows are written as
+    they are computed; an interrupted run keeps every frame done.
+    """
+    import dataclasses
+    import logging
+    import os
+
+    import numpy as np
+    import yaml
+
+    from magsuture.calib import detect_dish, median_frame
+    from magsuture.errors import InputError
+    from magsuture.formats.dish import read_dish
+    from magsuture.localize.config import LocalizerConfig
+    from magsuture.localize.offline import localize_video
+    from magsuture.models_dir import resolve_model_dir
+    from magsuture.nn.export import make_runner
+    from magsuture.nn.io import read_model_card
+    from magsuture.video import VideoFileSource
+
+    from magsuture_cli._common import progress_bar
+
+    log = logging.getLogger("msx.localize-video")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    if len(videos) > 1 and out:
+        raise click.UsageError("--out takes one video; use --out-dir for several")
+    start, stop = _parse_frames(frames)
+    model_dir = resolve_model_dir(model)
+    card = read_model_card(model_dir)
+    settings = {}
+    if config_file:
+        settings = yaml.safe_load(Path(config_file).read_text()) or {}
+        if not isinstance(settings, dict):
+            raise InputError(f"{config_file}: expected a mapping of localizer options")
+    settings.setdefault("input_size", card.input_size[0])
+    if no_tracking:
+        settings["tracking"] = False
+    config = LocalizerConfig.from_mapping(settings, source=config_file or "options")
+    if config.input_size != card.input_size[0]:
+        raise InputError(f"input_size {config.input_size} does not match the model's {card.input_size[0]} ({model_dir})")
+    runner = make_runner(model_dir, backend=backend, threads=threads, device=device)
+    click.echo(f"model {model_dir.name} ({card.parameters:,} parameters, {card.input_size[0]} px) on {getattr(runner, 'description', type(runner).__name__)}", err=True)
+    dbg = None if debug_frames == "all" else {int(x) for x in debug_frames.split(",") if x.strip()}
+    for video in videos:
+        vpath = Path(video)
+        if dish:
+            dish_cal = read_dish(dish)
+        else:
+            with VideoFileSource(vpath, strict=False) as src:
+                image = median_frame((f.image for f in src), n_total=src.info.n_frames if src.info.n_frames > 0 else None)
+            dish_cal = detect_dish(image).dish
+            log.warning("%s: no --dish given; calibrated automatically: centre (%.1f, %.1f) px, radius %.1f px, quality %.2f",
+                        vpath, *dish_cal.center_px, dish_cal.radius_px, dish_cal.quality or 0)
+        if out:
+            out_path = Path(out)
+        elif out_dir:
+            out_path = Path(out_dir) / (vpath.stem + ".poses.h5")
+        else:
+            out_path = vpath.with_name(vpath.stem + ".poses.h5")
+        ov = None
+        if overlay:
+            ov = Path(overlay) if len(videos) == 1 else Path(overlay) / (vpath.stem + ".overlay.mp4")
+        with progress_bar(vpath.name, None) as advance:
+            summary = localize_video(vpath, out_path, dish=dish_cal, runner=runner, config=config, start=start, stop=stop, resume=resume,
+                                     overlay=ov, debug_dir=debug_dir, debug_frames=dbg, model_name=str(model_dir), progress=advance)
+        rate = summary.frames / max(sum(summary.stage_ms.get("total", [0])) / 1e3, 1e-9)
+        fails = ", ".join(f"{k} {v}" for k, v in sorted(summary.status_counts.items()) if k != "OK")
+        click.echo(f"{vpath.name}: {summary.detected}/{summary.frames} frames detected ({fails or 'no failures'}), "
+                   f"{rate:.1f} frames/s in the localizer -> {out_path}")

@@ -1,0 +1,245 @@
+"""The localizer end to end, on planted network outputs (a fake runner, no torch)."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from magsuture.errors import ConfigError, InputError
+from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, angle_difference, direction_bits, needle_endpoints
+from magsuture.localize import (
+    STAGE_NAMES,
+    BiasMap,
+    Localizer,
+    LocalizerConfig,
+    NetGeometry,
+    Status,
+    TrackStatus,
+    analyse_mask,
+    localize_mask,
+)
+
+DISH = DishCalibration((640.3, 511.7), 512.0)  # the paper's scale: crop 1024 -> 512
+GEO = NetGeometry.around(DISH, 512)
+S = 512
+
+
+def draw_needle(mask, center_mm, theta, *, length_mm=NEEDLE_LENGTH_MM, width_mm=NEEDLE_DIAMETER_MM, geometry=GEO):
+    """Rasterise a needle (a rectangle) at a dish pose into a network-input mask."""
+    tip, tail = needle_endpoints(np.asarray(center_mm, float), theta, length_mm)
+    a, b = geometry.mm_to_net(tail), geometry.mm_to_net(tip)
+    d = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-d[1], d[0]]) * geometry.length_mm_to_net_px(width_mm) / 2
+    poly = np.array([a + n, b + n, b - n, a - n])
+    cv2.fillPoly(mask, [np.round(poly * 256).astype(np.int32)], 1.0, shift=8)
+    return mask
+
+
+def bits_for(theta, tip=1.0, tail=1.0):
+    up, left = direction_bits(theta)
+    return np.array([float(up), float(left), tip, tail])
+
+
+def empty():
+    return np.zeros((S, S), np.float32)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_planted_bar_is_recovered(seed):
+    rng = np.random.default_rng(seed)
+    center = rng.uniform(-15, 15, 2)
+    theta = rng.uniform(-math.pi, math.pi)
+    mask = draw_needle(empty(), center, theta)
+    est = localize_mask(mask, bits_for(theta), GEO, rng=rng)
+    assert est.detected and est.status == Status.OK and est.reason == "" and est.basis == "both"
+    err_net = np.linalg.norm(GEO.frame_to_net(est.center_px) - GEO.mm_to_net(center))
+    # Network pixels (1 px = 0.17 mm); the rasterised ends limit it to ~0.65 px worst case, ~0.2 px RMS.
+    assert err_net < 0.7
+    assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)
+    tip, tail = needle_endpoints(center, theta)
+    np.testing.assert_allclose(est.tip_px, DISH.mm_to_px(tip), atol=2.0)  # frame pixels
+    np.testing.assert_allclose(est.tail_mm, tail, atol=0.2)
+    np.testing.assert_allclose(est.center_mm, DISH.px_to_mm(est.center_px))
+    assert est.n_points > 500 and set(est.timings_ms) >= {"cluster", "ransac", "correction"}
+
+
+def test_bar_beats_a_shorter_look_alike():
+    rng = np.random.default_rng(1)
+    center, theta = np.array([-8.0, 4.0]), math.radians(20.0)
+    mask = draw_needle(empty(), center, theta)
+    draw_needle(mask, [18.0, -15.0], math.radians(-60.0), length_mm=0.7 * NEEDLE_LENGTH_MM)
+    est = localize_mask(mask, bits_for(theta), GEO, rng=rng)
+    assert est.status == Status.OK
+    assert np.linalg.norm(est.center_mm - center) < 0.1
+    assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)
+
+
+def test_needle_half_under_tissue_is_placed_from_its_visible_tail():
+    rng = np.random.default_rng(2)
+    center, theta = np.array([5.0, -3.0]), math.radians(-35.0)
+    mask = draw_needle(empty(), center, theta)
+    # A tissue polygon over the tip half (and beyond), drawn in dish mm.
+    h = np.array([math.cos(theta), math.sin(theta)])
+    nrm = np.array([-h[1], h[0]])
+    start = center + 0.05 * NEEDLE_LENGTH_MM * h
+    tissue_mm = np.array([start + 4 * nrm, start + 20 * h + 6 * nrm, start + 20 * h - 6 * nrm, start - 4 * nrm])
+    tissue = np.round(GEO.mm_to_net(tissue_mm)).astype(np.int32)
+    cv2.fillPoly(mask, [tissue], 0.0)
+    visible = int((mask > 0.5).sum())
+    full = int((draw_needle(empty(), center, theta) > 0.5).sum())
+    assert visible < 0.6 * full
+    est = localize_mask(mask, bits_for(theta, tip=0.0, tail=1.0), GEO, rng=rng)
+    assert est.status == Status.OK and est.basis == "tail"
+    err_net = np.linalg.norm(GEO.frame_to_net(est.center_px) - GEO.mm_to_net(center))
+    assert err_net < 1.0
+    assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)
+    # Trusting a midpoint instead would be off by a quarter of the needle.
+    guess = localize_mask(mask, bits_for(theta, tip=0.0, tail=0.0), GEO, rng=rng)
+    assert guess.status == Status.BOTH_ENDS_HIDDEN_GUESS and guess.detected
+    assert np.linalg.norm(guess.center_mm - center) > 0.2 * NEEDLE_LENGTH_MM
+
+
+def test_flipped_bits_flip_the_heading():
+    rng = np.random.default_rng(3)
+    for theta in np.deg2rad([10.0, 80.0, 135.0, -100.0]):
+        mask = draw_needle(empty(), [0.0, 0.0], theta)
+        right = localize_mask(mask, bits_for(theta), GEO, rng=rng)
+        wrong = localize_mask(mask, bits_for(theta + math.pi), GEO, rng=rng)
+        assert abs(angle_difference(right.theta, theta)) < math.radians(1.0)
+        assert abs(angle_difference(wrong.theta, theta + math.pi)) < math.radians(1.0)
+        np.testing.assert_allclose(wrong.tip_px, right.tail_px, atol=1e-6)
+        np.testing.assert_allclose(wrong.center_px, right.center_px, atol=1e-6)
+
+
+class ScriptedRunner:
+    """A fake network: draws the needle of the scripted frame, ignores the image."""
+
+    def __init__(self, script):
+        self.script = script
+        self.calls = 0
+        self.shapes = []
+
+    def __call__(self, batch):
+        self.shapes.append((batch.shape, batch.dtype))
+        mask, bits = self.script(self.calls)
+        self.calls += 1
+        return mask[None], bits[None]
+
+
+def edge_scenario(k):
+    """A static look-alike edge (0.6 needle lengths) and a needle, hidden at the tip from frame 10."""
+    center = np.array([-10.0 + 0.2 * k, 5.0])
+    theta = math.radians(15.0)
+    mask = empty()
+    draw_needle(mask, [15.0, -18.0], math.radians(100.0), length_mm=0.6 * NEEDLE_LENGTH_MM)
+    if k < 10:
+        draw_needle(mask, center, theta)
+        bits = bits_for(theta)
+    else:  # only the tail's 0.4 lengths show
+        h = np.array([math.cos(theta), math.sin(theta)])
+        draw_needle(mask, center - 0.3 * NEEDLE_LENGTH_MM * h, theta, length_mm=0.4 * NEEDLE_LENGTH_MM)
+        bits = bits_for(theta, tip=0.0, tail=1.0)
+    return mask, bits, center, theta
+
+
+def run_edge_scenario(config):
+    runner = ScriptedRunner(lambda k: edge_scenario(k)[:2])
+    loc = Localizer(DISH, runner, config, rng=np.random.default_rng(0))
+    frame = np.zeros((1024, 1280, 3), np.uint8)
+    errors = []
+    for k in range(30):
+        res = loc.process(frame, k, k / 60.0)
+        errors.append(np.linalg.norm(res.raw.center_mm - edge_scenario(k)[2]))
+    return np.array(errors), loc
+
+
+def test_bias_map_removes_a_static_edge_so_the_hidden_needle_wins():
+    errors, loc = run_edge_scenario(LocalizerConfig(tracking=False))
+    assert np.all(errors < 0.3)
+    assert loc.bias.removed().sum() > 100
+    # Without the bias map the edge wins as soon as the needle is half hidden.
+    errors, _ = run_edge_scenario(LocalizerConfig(tracking=False, debias=False))
+    assert np.all(errors[:10] < 0.3) and np.all(errors[10:] > 10.0)
+
+
+def test_localizer_reports_frame_pixels_timings_and_rows():
+    center, theta = np.array([3.0, 7.0]), math.radians(-150.0)
+    mask = draw_needle(empty(), center, theta)
+    runner = ScriptedRunner(lambda k: (mask, bits_for(theta)))
+    loc = Localizer(DISH, runner, LocalizerConfig(), rng=np.random.default_rng(0))
+    frame = np.full((1024, 1280, 3), 128, np.uint8)
+    for k in range(3):
+        res = loc.process(frame, k, k / 60.0)
+    assert runner.shapes[0] == ((1, 3, S, S), np.float32)
+    assert res.raw.status == Status.OK and res.track_status == TrackStatus.MEASURED
+    np.testing.assert_allclose(res.pose.center_px, DISH.mm_to_px(center), atol=1.0)
+    assert set(res.timings_ms) == set(STAGE_NAMES) and res.timings_ms["total"] >= res.timings_ms["network"]
+    row = res.as_row()
+    assert row["frame"] == 2 and row["status"] == 0 and row["stage_ms"].shape == (len(STAGE_NAMES),)
+    assert row["track_status"] == int(TrackStatus.MEASURED)
+    np.testing.assert_allclose(row["center_px"], res.raw.center_px)
+
+
+def test_bad_frames_and_empty_masks_are_values_with_a_reason():
+    runner = ScriptedRunner(lambda k: (empty(), np.array([0.5, 0.5, 1.0, 1.0])))
+    loc = Localizer(DISH, runner, LocalizerConfig(), rng=np.random.default_rng(0))
+    res = loc.process(None, 0, 0.0)
+    assert res.raw.status == Status.FRAME_ERROR and "BGR uint8" in res.raw.reason and runner.calls == 0
+    assert res.track_status == TrackStatus.LOST and not res.pose.detected
+    res = loc.process(np.zeros((100, 100, 3), np.uint8), 1, 1 / 60)
+    assert res.raw.status == Status.NO_MASK_PIXELS and "mask threshold" in res.raw.reason
+    assert not res.raw.detected and np.all(np.isnan(res.raw.center_px)) and math.isnan(res.raw.theta)
+    assert res.as_row()["detected"] is False
+
+
+def test_failure_statuses():
+    rng = np.random.default_rng(0)
+    est = localize_mask(empty(), [1, 1, 1, 1], GEO, rng=rng)
+    assert est.status == Status.NO_MASK_PIXELS and not est
+    speckle = empty()
+    speckle[::9, ::9] = 1.0
+    est = localize_mask(speckle, [1, 1, 1, 1], GEO, rng=rng)
+    assert est.status == Status.NO_CLUSTER and "N_min=19" in est.reason
+    blob = cv2.circle(empty(), (256, 256), 15, 1.0, -1)
+    est = localize_mask(blob, [1, 1, 1, 1], GEO, LocalizerConfig(n_min_factor=30.0), rng=rng)
+    assert est.status == Status.TOO_FEW_INLIERS and "inliers" in est.reason
+    bias = BiasMap((S, S), alpha=1.0)
+    mask = draw_needle(empty(), [0, 0], 0.0)
+    bias.update(mask > 0.5, np.zeros((S, S), bool))
+    analysis = analyse_mask(mask, [1, 1, 1, 1], GEO, bias=bias, rng=rng)
+    assert analysis.estimate.status == Status.NO_MASK_PIXELS and "bias map removed all" in analysis.estimate.reason
+
+
+def test_model_size_mismatch_is_an_error_not_a_frame_failure():
+    with pytest.raises(InputError, match=r"input_size 512"):
+        localize_mask(np.zeros((256, 256)), [1, 1, 1, 1], GEO, rng=np.random.default_rng(0))
+    with pytest.raises(InputError, match=r"bits"):
+        localize_mask(empty(), [1, 1, 1], GEO, rng=np.random.default_rng(0))
+
+
+def test_config_from_mapping():
+    cfg = LocalizerConfig.from_mapping({"dbscan_eps": 2.5, "kalman": False})
+    assert cfg.dbscan_eps == 2.5 and not cfg.tracker_config().kalman
+    assert LocalizerConfig.from_mapping(cfg.to_mapping()) == cfg
+    with pytest.raises(InputError, match="unknown key.*dbscan_epsilon"):
+        LocalizerConfig.from_mapping({"dbscan_epsilon": 2.0}, source="loc.yaml")
+    with pytest.raises(ConfigError, match="loc.yaml.*mask_threshold"):
+        LocalizerConfig.from_mapping({"mask_threshold": 1.5}, source="loc.yaml")
+    with pytest.raises(ConfigError, match="flip_threshold_deg"):
+        LocalizerConfig(flip_threshold_deg=10.0)
+
+
+def test_imports_without_torch_or_cli_libraries():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "for name in ('torch', 'click', 'rich', 'tqdm'):\n"
+        "    sys.modules[name] = None\n"
+        "import magsuture.localize, magsuture.localize.pipeline\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
