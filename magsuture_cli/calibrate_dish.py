@@ -14,7 +14,7 @@ import click
 @click.option("--center", nargs=2, type=float, default=None, metavar="U V", help="Dish centre in pixels; skips detection (with --radius).")
 @click.option("--radius", type=float, default=None, help="Inner rim radius in pixels; skips detection (with --center).")
 @click.option("--diameter-mm", type=float, default=85.0, help="Real inner diameter of the dish, mm.")
-@click.option("--frames", "max_frames", type=int, default=15, help="Frames sampled for the median image.")
+@click.option("--frames", "max_frames", type=click.IntRange(min=1), default=15, help="Frames sampled for the median image.")
 @click.option("--min-quality", type=float, default=0.45, help="Refuse a circle scoring below this (0-1).")
 def command(source: str, out: str | None, preview: str | None, center, radius, diameter_mm: float, max_frames: int, min_quality: float) -> None:
     """Find the Petri dish's inner rim in SOURCE (a video or an image) and write its calibration.

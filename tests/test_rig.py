@@ -119,7 +119,7 @@ def test_wrong_kind_and_version_are_refused(tmp_path):
     [
         ("coil_positions_mm", [[70, 0, 0], [0, 70, 0]], r"'coil_positions_mm' has shape \(2, 3\); expected \(N, 2\)"),
         ("coil_axes", [[1, 0], [0, 1]], r"'coil_axes' has shape \(2, 2\); expected \(4, 2\)"),
-        ("coil_moments_T_m3_per_A", [1e-7], r"'coil_moments_T_m3_per_A' has shape \(1,\); expected \(4\)"),
+        ("coil_moments_T_m3_per_A", [1e-7], r"'coil_moments_T_m3_per_A' has shape \(1,\); expected \(4,\)"),
         ("coil_axes", [[2, 0], [0, 1], [-1, 0], [0, -1]], "must be unit vectors"),
         ("drag_translation_N_s_per_m", -1.0, "must be a positive number"),
         ("needle_length_mm", "long", "'needle_length_mm' is not numeric"),

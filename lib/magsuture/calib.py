@@ -78,6 +78,8 @@ def median_frame(frames: Iterable[np.ndarray], max_frames: int = 15, n_total: in
     n_total : int, optional
         Length of ``frames`` when known, to sample evenly over the whole video.
     """
+    if max_frames < 1:
+        raise InputError(f"max_frames must be at least 1, got {max_frames}")
     step = max(1, (n_total or max_frames) // max_frames)
     picked = []
     for i, f in enumerate(frames):

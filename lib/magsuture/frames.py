@@ -165,6 +165,8 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     """
     a = np.asarray(angle, dtype=float)
     wrapped = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    # np.mod may return the divisor itself for inputs just above pi.
+    wrapped = np.where(wrapped <= -np.pi, wrapped + 2.0 * np.pi, wrapped)
     if np.ndim(wrapped) == 0:
         return float(wrapped)
     return wrapped

@@ -150,7 +150,7 @@ class VideoFileSource(FrameSource):
                     image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
                 yield Frame(index, index / self.info.fps, image)
             index += 1
-        if index == 0:
+        if index == 0 and self.stop != 0:
             raise InputError(f"{self.path}: no frame could be decoded; the file is empty or not a video")
         expected = self.info.n_frames if self.stop is None else min(self.stop, self.info.n_frames)
         if self.strict and self.info.n_frames > 0 and index < expected - 1:

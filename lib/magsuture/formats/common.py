@@ -94,6 +94,10 @@ def atomic_path(path: os.PathLike | str) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
     os.close(fd)
+    # mkstemp makes the file private (0600); give the result the usual umask-based mode.
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
@@ -185,7 +189,7 @@ def as_float_array(path: os.PathLike | str, name: str, value: Any, shape: tuple[
     except (TypeError, ValueError):
         raise FormatError(f"{path}: '{name}' is not numeric (found {value!r})") from None
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+        want = str(tuple("N" if s is None else s for s in shape)).replace("'", "")
         raise FormatError(f"{path}: '{name}' has shape {arr.shape}; expected {want}")
     if not allow_nan and not np.all(np.isfinite(arr)):
         raise FormatError(f"{path}: '{name}' holds NaN or infinite values")

@@ -114,6 +114,8 @@ class DatasetReader:
                 )
             small = Table("samples", tuple(f for f in sample_table(self.size).fields if f.name not in ("image", "mask")))
             self.columns = read_table(self._f, self.path, small)
+            if "mask" not in self._f["samples"]:
+                raise FormatError(f"{self.path}: missing '/samples/mask'; re-run msx build-masks")
             mshape = self._f["samples/mask"].shape
             if mshape != (shape[0], self.size, self.size):
                 raise FormatError(f"{self.path}: '/samples/mask' has shape {mshape}; expected ({shape[0]}, {self.size}, {self.size})")

@@ -70,6 +70,8 @@ def read_dish(path: os.PathLike | str) -> DishCalibration:
             raise FormatError(f"{path}: 'image_size' is {size}; expected positive (width, height)")
         size = (int(size_arr[0]), int(size_arr[1]))
     quality = body.get("quality")
+    if quality is not None:
+        quality = float(as_float_array(path, "quality", quality, ()))
     return DishCalibration(
         center_px=(float(center[0]), float(center[1])),
         radius_px=float(radius),

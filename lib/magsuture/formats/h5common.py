@@ -91,7 +91,7 @@ def read_attrs(obj: h5py.HLObject) -> dict[str, Any]:
             value = [v.decode() if isinstance(v, bytes) else v for v in value]
         elif isinstance(value, np.generic):
             value = value.item()
-        if value == "none":
+        if isinstance(value, str) and value == "none":
             value = None
         out[key] = value
     return out
@@ -265,7 +265,7 @@ class StreamWriter:
             table = self.tables[group]
             columns = {}
             for fld in table.fields:
-                values = [r.get(fld.name, fld.fill()) for r in buffer]
+                values = [r.get(fld.name) for r in buffer]
                 columns[fld.name] = np.asarray(
                     [np.full(fld.shape, fld.fill()) if v is None else v for v in values],
                     dtype=np.dtype(fld.dtype),

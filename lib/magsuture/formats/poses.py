@@ -87,13 +87,14 @@ class PosesWriter(StreamWriter):
         stage_names: Sequence[str],
         attrs: Mapping[str, Any] | None = None,
         resume: "Poses | None" = None,
+        flush_interval_s: float = 1.0,
     ) -> None:
         extra = dict(attrs or {})
         extra["status_names"] = json.dumps({int(k): str(v) for k, v in status_names.items()})
         extra["stage_names"] = list(stage_names) if stage_names else ["total"]
         table = _table(len(extra["stage_names"]))
         resume_rows = {"poses": resume.columns} if resume is not None and len(resume) else None
-        super().__init__(path, KIND, VERSION, [table], attrs=extra, resume_rows=resume_rows)
+        super().__init__(path, KIND, VERSION, [table], attrs=extra, resume_rows=resume_rows, flush_interval_s=flush_interval_s)
 
     def write(self, **row: Any) -> None:
         """Append one frame's row (columns of ``POSES_TABLE``)."""

@@ -74,9 +74,9 @@ class ServoLogWriter(StreamWriter):
         attrs: Mapping[str, Any] | None = None,
     ) -> None:
         extra = dict(attrs or {})
-        extra["stage_names"] = list(stage_names)
+        extra["stage_names"] = list(stage_names) if stage_names else ["total"]
         extra["status_names"] = json.dumps({int(k): v for k, v in status_names.items()})
-        super().__init__(path, KIND, VERSION, [log_table(len(stage_names)), EVENTS_TABLE], attrs=extra)
+        super().__init__(path, KIND, VERSION, [log_table(len(extra["stage_names"])), EVENTS_TABLE], attrs=extra)
 
     def tick(self, **row: Any) -> None:
         self.append("log", row)
