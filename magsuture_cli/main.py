@@ -25,7 +25,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate-dish": ("magsuture_cli.calibrate_dish", "Find the Petri dish in a video or image; write dish.yaml."),
     "build-masks": ("magsuture_cli.build_masks", "Turn labels.h5 files into a training set (dataset.h5)."),
     "train": ("magsuture_cli.train", "Train the needle network on dataset.h5, cross-validated by video."),
+    "eval": ("magsuture_cli.eval", "Score poses against labels, a model on a data set, or servo runs, the paper's way."),
     "localize-video": ("magsuture_cli.localize_video", "Localize the needle in every frame of videos; write poses.h5."),
+    "simulate": ("magsuture_cli.simulate", "Render synthetic trials (video + exact labels) of the paper's bench."),
     "system": ("magsuture_cli.system", "Print versions and the compute device, for bug reports."),
 }
 

@@ -1,0 +1,223 @@
+"""PNG plots of evaluation reports: bars per category beside the paper's, errors over time, servo paths.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg
+canvas (not pyplot), so plotting needs no display and never changes the
+process's matplotlib backend.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Patch
+
+from magsuture.errors import InputError
+from magsuture.metrics.control import ServoSeries
+from magsuture.metrics.localization import FrameErrors
+from magsuture.metrics.paper import paper_value
+from magsuture.metrics.report import HEADLINES, Report
+
+__all__ = ["category_bars", "error_timeline", "servo_run_plot", "true_runs"]
+
+_OURS = "#2b6cb0"
+_PAPER = "#bbbbbb"
+_GROUP_SCOPES = ("category", "environment", "overall")
+
+
+def _save(fig: Figure, path: os.PathLike | str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[start, stop)`` index ranges of the True runs of a boolean array."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def category_bars(report: Report, path: os.PathLike | str, *, pose: str | None = None, metrics: Sequence[str] | None = None) -> Path:
+    """Bars of the report's headline metrics per category (and overall), the paper's value beside each.
+
+    Parameters
+    ----------
+    report : Report
+        A report with ``category``/``environment`` and ``overall`` rows.
+    path : path-like
+        PNG to write.
+    pose : str, optional
+        Which pose variant's rows (default ``raw`` for localization, ``''`` otherwise).
+    metrics : sequence of str, optional
+        Metrics to plot (default the kind's headlines without counts).
+
+    Returns
+    -------
+    Path
+    """
+    pose = pose if pose is not None else ("raw" if report.kind == "localization" else "")
+    rows = [r for r in report.rows if r["scope"] in _GROUP_SCOPES and r.get("pose", "") == pose]
+    if not rows:
+        raise InputError(f"{path}: the {report.kind} report has no category or overall rows to plot")
+    heads = [h for h in HEADLINES[report.kind] if not h.metric.startswith("n_")]
+    if metrics is not None:
+        heads = [h for h in heads if h.metric in metrics]
+    ncols = min(3, len(heads))
+    nrows = math.ceil(len(heads) / ncols)
+    fig = Figure(figsize=(4.2 * ncols, 3.2 * nrows), layout="constrained")
+    labels = [r["name"] if r["scope"] != "overall" else "all" for r in rows]
+    x = np.arange(len(rows))
+    width = 0.38
+    for k, head in enumerate(heads):
+        ax = fig.add_subplot(nrows, ncols, k + 1)
+        ours = np.asarray([float(r[head.metric]) * head.scale for r in rows])
+        ax.bar(x - width / 2, np.nan_to_num(ours), width, color=_OURS, label="ours")
+        for xi, v in zip(x, ours):
+            ax.annotate("n/a" if not math.isfinite(v) else f"{v:.{head.digits}f}", (xi - width / 2, 0 if not math.isfinite(v) else v),
+                        ha="center", va="bottom", fontsize=7, xytext=(0, 1), textcoords="offset points")
+        for xi, r in zip(x, rows):
+            pv = paper_value(report.kind, head.metric, r["category"] if r["scope"] != "overall" else "all")
+            if pv is None:
+                continue
+            lo = pv.value * head.scale
+            hi = (pv.high if pv.high is not None else pv.value) * head.scale
+            if pv.relation == "range":
+                ax.bar(xi + width / 2, hi - lo, width, bottom=lo, color=_PAPER, hatch="//", edgecolor="#666666")
+            else:
+                ax.bar(xi + width / 2, lo, width, color=_PAPER, hatch="//" if pv.relation != "=" else None, edgecolor="#666666")
+            ax.annotate(pv.text(head.scale, head.digits), (xi + width / 2, hi), ha="center", va="bottom", fontsize=7,
+                        color="#444444", xytext=(0, 1), textcoords="offset points")
+        ax.set_xticks(x, labels)
+        ax.set_title(head.header, fontsize=10)
+        # Every headline is >= 0; a floor on the scale keeps round-off (1e-15) from filling the axes.
+        top = max((p.get_y() + p.get_height() for p in ax.patches), default=0.0)
+        ax.set_ylim(0, max(top * 1.18, 10.0 ** (1 - head.digits)))
+        ax.grid(axis="y", alpha=0.3)
+    handles = [Patch(color=_OURS, label="ours"),
+               Patch(facecolor=_PAPER, edgecolor="#666666", label="paper"),
+               Patch(facecolor=_PAPER, edgecolor="#666666", hatch="//", label="paper: approximately, upper bound or range")]
+    fig.legend(handles=handles, loc="outside lower center", ncols=3, fontsize=8, frameon=False)
+    kind_title = {"localization": "Localization per category", "segmentation": "Segmentation and classification per category",
+                  "control": "Tip-tracking control per environment"}
+    fig.suptitle(kind_title[report.kind] + (f" ({pose} pose)" if pose else ""), fontsize=11)
+    return _save(fig, path)
+
+
+def _time_axis(errors: FrameErrors) -> tuple[np.ndarray, str]:
+    t = np.asarray(errors.time_s, float)
+    if len(t) and np.isfinite(t).all():
+        return t, "time (s)"
+    return errors.frame.astype(float), "frame"
+
+
+def error_timeline(errors: FrameErrors, path: os.PathLike | str, *, title: str = "", threshold_mm: float | None = None) -> Path:
+    """Centre and heading error over time, frames without a detection shaded, incorrect ones marked.
+
+    Parameters
+    ----------
+    errors : FrameErrors
+        One video's frames (in time order).
+    path : path-like
+        PNG to write.
+    title : str
+    threshold_mm : float, optional
+        The incorrect-detection threshold, drawn as a line.
+    """
+    t, xlabel = _time_axis(errors)
+    fig = Figure(figsize=(10, 5.2), layout="constrained")
+    ax_pos, ax_head = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+    ax_head.sharex(ax_pos)
+    ok = errors.correct
+    shown = lambda v: np.where(ok, v, np.nan)  # noqa: E731 - errors of correct detections only, gaps elsewhere
+    ax_pos.plot(t, shown(errors.center_error_mm), color="black", lw=1.0, label="|centre error|")
+    ax_pos.plot(t, shown(errors.along_mm), color=_OURS, lw=0.8, label="along needle")
+    ax_pos.plot(t, shown(errors.across_mm), color="#c05621", lw=0.8, label="across needle")
+    bad = errors.incorrect & np.isfinite(errors.center_error_mm)
+    if bad.any():
+        top = threshold_mm * 1.5 if threshold_mm else np.nanmax(errors.center_error_mm)
+        ax_pos.scatter(t[bad], np.minimum(errors.center_error_mm[bad], top), marker="x", color="#c53030", s=14, label="incorrect", zorder=3)
+    if threshold_mm:
+        ax_pos.axhline(threshold_mm, color="#c53030", ls="--", lw=0.8, label=f"{threshold_mm:g} mm threshold")
+    heading = np.degrees(shown(errors.heading_error_corrected_rad))
+    ax_head.plot(t, heading, color="black", lw=0.8, label="heading error (flip-corrected)")
+    if errors.flipped.any():
+        ax_head.scatter(t[errors.flipped], heading[errors.flipped], color="#d69e2e", s=12, label="flipped", zorder=3)
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    for ax in (ax_pos, ax_head):
+        for k, (a, b) in enumerate(true_runs(errors.no_detection)):
+            ax.axvspan(t[a] - step / 2, t[b - 1] + step / 2, color="#a0aec0", alpha=0.35, lw=0, label="no detection" if k == 0 else None)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right", ncols=3)
+    # Room above the threshold line for the legend; a floor on the scales hides round-off.
+    magnitudes = np.abs(np.concatenate([shown(errors.center_error_mm), shown(errors.along_mm), shown(errors.across_mm)]))
+    low = float(np.nanmin(shown(np.minimum(errors.along_mm, errors.across_mm)))) if ok.any() else 0.0
+    high = max(float(np.nanmax(magnitudes)) if ok.any() else 0.0, threshold_mm or 0.0, 0.1)
+    ax_pos.set_ylim(min(low * 1.2, 0.0) - 0.05 * high, high * 1.4)
+    span = max(float(np.nanmax(np.abs(heading))) if ok.any() else 0.0, 1.0)
+    ax_head.set_ylim(-span * 1.3, span * 1.5)
+    ax_pos.set_ylabel("centre error (mm)")
+    ax_head.set_ylabel("heading error (deg)")
+    ax_head.set_xlabel(xlabel)
+    rate = errors.no_detection.mean() if len(errors) else math.nan
+    fig.suptitle(f"{title}  (no detection {rate:.1%}, shaded)" if title else f"no detection {rate:.1%} (shaded)", fontsize=11)
+    return _save(fig, path)
+
+
+def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_mm: float = 42.5, threshold_mm: float | None = None) -> Path:
+    """A servo run: the tip's path against the reference in the dish, and the tip error over time.
+
+    Ticks without a known tip (localization failed on a rig) are shaded.
+
+    Parameters
+    ----------
+    series : ServoSeries
+    path : path-like
+        PNG to write.
+    dish_radius_mm : float
+        Drawn as the dish rim.
+    threshold_mm : float, optional
+        The settling threshold, drawn as a line.
+    """
+    fig = Figure(figsize=(11, 4.8), layout="constrained")
+    ax_xy = fig.add_subplot(1, 2, 1)
+    ax_err = fig.add_subplot(1, 2, 2)
+    ax_xy.add_patch(Circle((0, 0), dish_radius_mm, fill=False, color="#999999", lw=1))
+    ref, tip = series.tip_ref_mm, series.tip_mm
+    ax_xy.plot(ref[:, 0], ref[:, 1], color="#c53030", ls="--", lw=1.2, label="reference")
+    ax_xy.plot(tip[:, 0], tip[:, 1], color=_OURS, lw=1.0, label=f"tip ({series.tip_source})")
+    if len(tip) and np.isfinite(tip).all(1).any():
+        first = np.flatnonzero(np.isfinite(tip).all(1))[0]
+        ax_xy.plot(*tip[first], "o", color=_OURS, ms=4, label="start")
+    ax_xy.set_aspect("equal")
+    lim = dish_radius_mm * 1.05
+    ax_xy.set_xlim(-lim, lim)
+    ax_xy.set_ylim(-lim, lim)
+    ax_xy.set_xlabel("x (mm)")
+    ax_xy.set_ylabel("y (mm)")
+    ax_xy.grid(alpha=0.3)
+    ax_xy.legend(fontsize=7, loc="upper right")
+    t = series.t_s
+    ax_err.plot(t, series.error_mm, color="black", lw=0.9, label="|tip - reference|")
+    if threshold_mm:
+        ax_err.axhline(threshold_mm, color="#c53030", ls="--", lw=0.8, label=f"{threshold_mm:g} mm")
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    for k, (a, b) in enumerate(true_runs(~np.isfinite(series.error_mm))):
+        ax_err.axvspan(t[a] - step / 2, t[b - 1] + step / 2, color="#a0aec0", alpha=0.35, lw=0, label="no localization" if k == 0 else None)
+    peak = max(float(np.nanmax(series.error_mm)) if np.isfinite(series.error_mm).any() else 0.0, threshold_mm or 0.0)
+    ax_err.set_ylim(0, max(peak * 1.2, 0.1))
+    ax_err.set_xlabel("time (s)")
+    ax_err.set_ylabel("tip error (mm)")
+    ax_err.grid(alpha=0.3)
+    ax_err.legend(fontsize=7, loc="upper right")
+    known = series.error_mm[np.isfinite(series.error_mm)]
+    rms = float(np.sqrt(np.mean(known**2))) if len(known) else math.nan
+    fig.suptitle(f"{series.name} (environment {series.environment}): tip RMS {rms:.2f} mm", fontsize=11)
+    return _save(fig, path)

@@ -1,0 +1,295 @@
+"""``msx eval``: the paper's metrics per category, as a table, metrics.json/metrics.csv and PNG plots.
+
+One command, three evaluations chosen by the inputs (each file's ``msx_format``):
+poses files with ``--labels`` (localization), ``--model`` with ``--dataset``
+(segmentation and classification), or servo logs (control). A report directory
+(or its metrics.json) as the only input prints that report again.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from pathlib import Path
+
+import click
+
+
+def _file_kind(path: Path) -> str:
+    """The msx file kind of ``path``: an eval report, or the ``msx_format`` of an HDF5 file."""
+    from magsuture.errors import InputError
+    from magsuture.formats.h5common import open_h5, read_attrs
+    from magsuture.metrics.report import JSON_NAME
+
+    if path.is_dir() or path.suffix == ".json":
+        if (path / JSON_NAME).is_file() if path.is_dir() else path.is_file():
+            return "eval_report"
+        raise InputError(f"{path}: not a report directory (no {JSON_NAME} in it)")
+    with open_h5(path, "poses, servo_log") as f:
+        kind = read_attrs(f).get("msx_format")
+    if kind is None:
+        raise InputError(f"{path}: not an msx file (no 'msx_format' attribute); expected poses.h5 or servo.h5 files")
+    return str(kind)
+
+
+def _unique_names(names: list[str]) -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for n in names:
+        seen[n] = seen.get(n, 0) + 1
+        out.append(n if seen[n] == 1 else f"{n}-{seen[n]}")
+    return out
+
+
+def _cell(row: dict, head, kind: str, with_paper: bool) -> str:
+    from magsuture.metrics.paper import paper_value
+
+    v = row[head.metric]
+    text = "-" if isinstance(v, float) and not math.isfinite(v) else f"{float(v) * head.scale:.{head.digits}f}"
+    if with_paper:
+        pv = paper_value(kind, head.metric, row["category"] if row["scope"] != "overall" else "all")
+        if pv is not None:
+            text += f" [dim]({pv.text(head.scale, head.digits)})[/dim]"
+    return text
+
+
+def _console():
+    from rich.console import Console
+
+    console = Console()
+    return console if console.is_terminal else Console(width=220, soft_wrap=False)
+
+
+def print_report(report) -> None:
+    """Tables of the report's headline metrics; group rows carry the paper's value in brackets."""
+    from rich.table import Table
+
+    from magsuture.metrics.report import HEADLINES
+
+    console = _console()
+    heads = HEADLINES[report.kind]
+    for pose in dict.fromkeys(r.get("pose", "") for r in report.rows):
+        rows = [r for r in report.rows if r.get("pose", "") == pose]
+        title = f"{report.kind}" + (f", {pose} pose" if pose else "")
+        table = Table(title=title, caption="(grey) the paper's value: ~ approximately, < upper bound", caption_justify="left")
+        table.add_column("name")
+        table.add_column("cat", justify="center")
+        for h in heads:
+            table.add_column(h.header, justify="right")
+        for k, r in enumerate(rows):
+            group = r["scope"] not in ("video", "run")
+            last_of_scope = k + 1 == len(rows) or rows[k + 1]["scope"] != r["scope"]
+            style = "bold" if r["scope"] == "overall" else None
+            table.add_row(r["name"], r["category"], *(_cell(r, h, report.kind, group) for h in heads), style=style, end_section=last_of_scope)
+        console.print(table)
+    for note in report.notes:
+        console.print(f"[dim]- {note}[/dim]", highlight=False)
+
+
+def print_comparison(comparison, old_label: str) -> None:
+    """The headline metrics of the new report, each with its change against the old one."""
+    from rich.table import Table
+
+    from magsuture.metrics.report import HEADLINES
+
+    console = _console()
+    heads = [h for h in HEADLINES[comparison.kind] if not h.metric.startswith("n_")]
+    by_key: dict[tuple, dict] = {}
+    for d in comparison.differences:
+        by_key.setdefault((d.scope, d.name, d.pose), {})[d.metric] = d
+    table = Table(title=f"change against {old_label} (green: better, red: worse)")
+    table.add_column("name")
+    table.add_column("pose")
+    for h in heads:
+        table.add_column(h.header, justify="right")
+    for (scope, name, pose), diffs in by_key.items():
+        cells = []
+        for h in heads:
+            d = diffs.get(h.metric)
+            if d is None or not math.isfinite(d.new):
+                cells.append("-")
+                continue
+            delta = "" if not math.isfinite(d.delta) else f" ({d.delta * h.scale:+.{h.digits}f})"
+            colour = {"better": "green", "worse": "red"}.get(d.verdict)
+            text = f"{d.new * h.scale:.{h.digits}f}{delta}"
+            cells.append(f"[{colour}]{text}[/{colour}]" if colour else text)
+        table.add_row(name if scope != "overall" else "[bold]all[/bold]", pose, *cells)
+    console.print(table)
+    counts = {"better": 0, "worse": 0}
+    for d in comparison.differences:
+        if d.metric in {h.metric for h in heads} and d.verdict in counts:
+            counts[d.verdict] += 1
+    console.print(f"headline values better: {counts['better']}, worse: {counts['worse']}", highlight=False)
+    for label, keys in (("only in the new report", comparison.only_new), ("only in the old report", comparison.only_old)):
+        if keys:
+            console.print(f"[dim]{label}: {', '.join('/'.join(k for k in key if k) for key in keys)}[/dim]", highlight=False)
+
+
+def _model_predict_fn(model_dir: Path, backend: str, threads: int):
+    """``predict_fn`` for :func:`magsuture.metrics.segmentation.evaluate_segmentation` from a model directory."""
+    import numpy as np
+
+    from magsuture.errors import InputError
+
+    try:
+        from magsuture.nn.augment import normalize_array
+        from magsuture.nn.export import make_runner
+    except ImportError as exc:
+        raise InputError(f"--model {model_dir}: the network code is not available ({exc})") from None
+    runner = make_runner(model_dir, backend, threads)
+
+    def predict(images):
+        mask, bits = runner(normalize_array(images))
+        return np.asarray(mask, dtype=np.float32), np.asarray(bits, dtype=np.float32)
+
+    return predict
+
+
+def _dataset_indices(reader, videos: tuple[str, ...]):
+    import numpy as np
+
+    from magsuture.errors import InputError
+    from magsuture.metrics.localization_eval import same_video
+
+    wanted = [v.strip() for item in videos for v in item.split(",") if v.strip()]
+    if not wanted:
+        return None
+    chosen = []
+    for w in wanted:
+        hits = [i for i, name in enumerate(reader.videos) if same_video(w, name)]
+        if not hits and w.isdigit() and int(w) < len(reader.videos):
+            hits = [int(w)]
+        if not hits:
+            raise InputError(f"--videos {w}: no such video in {reader.path}; it holds {', '.join(reader.videos) or 'none'}")
+        chosen.extend(hits)
+    return np.flatnonzero(np.isin(reader.video_index, chosen))
+
+
+@click.command("eval")
+@click.argument("inputs", nargs=-1, type=click.Path(exists=True))
+@click.option("--labels", multiple=True, type=click.Path(exists=True, dir_okay=False), help="labels.h5 of the poses files' videos (repeat; paired by video name, else by order).")
+@click.option("--model", type=click.Path(exists=True, file_okay=False), default=None, help="Model directory to evaluate on --dataset.")
+@click.option("--dataset", type=click.Path(exists=True, dir_okay=False), default=None, help="dataset.h5 for --model.")
+@click.option("--videos", multiple=True, help="Dataset videos to evaluate: name, stem or index (repeat or comma-separate) [default: all].")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default="report", help="Directory for metrics.json, metrics.csv and the plots.")
+@click.option("--compare", "compare_to", type=click.Path(exists=True), default=None, help="An earlier report (directory or metrics.json): print the change against it.")
+@click.option("--incorrect-threshold-mm", type=float, default=5.0, help="A detection further than this from the true centre is incorrect, mm.")
+@click.option("--flip-threshold-deg", type=float, default=90.0, help="A heading further off than this is a flip, degrees.")
+@click.option("--settle-threshold-mm", type=float, default=5.0, help="Servo runs settle once the tip error stays below this, mm.")
+@click.option("--saturation-fraction", type=float, default=0.99, help="A coil is saturated at |I| >= this fraction of I_max.")
+@click.option("--batch-size", type=int, default=8, help="Frames per network call (--model).")
+@click.option("--backend", default="auto", help="Inference backend for --model (see msx system).")
+@click.option("--threads", type=int, default=2, help="CPU threads for --model.")
+@click.option("--plots/--no-plots", default=True, help="Write PNG plots beside the metrics.")
+def command(inputs, labels, model, dataset, videos, out_dir, compare_to, incorrect_threshold_mm, flip_threshold_deg,
+            settle_threshold_mm, saturation_fraction, batch_size, backend, threads, plots) -> None:
+    """Evaluate localization (POSES.h5... --labels LABELS.h5...), a model (--model M --dataset D) or servo runs (SERVO.h5...).
+
+    Prints per video/run, per category A-D and overall the paper's metrics, with
+    the paper's values beside ours, and writes metrics.json, metrics.csv and PNG
+    plots to --out. A report directory as the only input prints it again.
+    """
+    from magsuture.errors import InputError
+    from magsuture.metrics import plots as mplots
+    from magsuture.metrics.report import Report, compare_reports, read_report, write_report
+
+    from magsuture_cli._common import echo_summary, progress_bar
+
+    paths = [Path(p) for p in inputs]
+    kinds = {p: _file_kind(p) for p in paths}
+    out = Path(out_dir)
+    written: list[Path] = []
+    figures: list = []
+    if model or dataset:
+        if not (model and dataset):
+            raise click.UsageError("--model and --dataset go together")
+        if paths:
+            raise click.UsageError("--model/--dataset evaluate a model; give no other input files with them")
+        from magsuture.formats.dataset import DatasetReader
+        from magsuture.metrics.segmentation import evaluate_segmentation, segmentation_rows
+
+        with DatasetReader(dataset) as reader:
+            indices = _dataset_indices(reader, videos)
+            predict = _model_predict_fn(Path(model), backend, threads)
+            n = len(reader) if indices is None else len(indices)
+            with progress_bar("segmenting", n) as advance:
+                counts = evaluate_segmentation(reader, predict, indices, batch_size, advance)
+        report = Report("segmentation", segmentation_rows(counts), {"model": str(model), "dataset": str(dataset), "videos": list(videos)},
+                        ["Mask metrics pool pixel counts over a group's frames; bit metrics are over frames with the needle present."],
+                        [str(model), str(dataset)])
+    elif len(paths) == 1 and kinds[paths[0]] == "eval_report" and not labels:
+        report = read_report(paths[0])
+        out = None
+    else:
+        if videos:
+            raise click.UsageError("--videos selects dataset videos for --model")
+        for p, k in kinds.items():
+            if k not in ("poses", "servo_log"):
+                hint = {"labels": "; pass labels files with --labels", "dataset": "; evaluate a model with --model M --dataset D"}.get(k, "")
+                raise InputError(f"{p}: holds a '{k}' file; expected poses.h5 (with --labels) or servo.h5 files{hint}")
+        found = set(kinds.values())
+        if not paths:
+            raise click.UsageError("give poses.h5 files with --labels, servo.h5 files, or --model with --dataset")
+        if len(found) > 1:
+            raise InputError("poses and servo logs given together; evaluate one kind at a time (" + ", ".join(f"{p}: {k}" for p, k in kinds.items()) + ")")
+        if "poses" in found:
+            report, figures = _localization(paths, [Path(x) for x in labels], incorrect_threshold_mm, flip_threshold_deg, progress_bar)
+        else:
+            if labels:
+                raise click.UsageError("--labels go with poses files, not servo logs")
+            report, figures = _control(paths, settle_threshold_mm, saturation_fraction)
+    if out is not None:
+        files = write_report(out, report)
+        written += [files["json"], files["csv"]]
+        if plots:
+            written.append(mplots.category_bars(report, out / f"{report.kind}_bars.png"))
+            if report.kind == "localization" and any(r["pose"] == "filtered" for r in report.rows):
+                written.append(mplots.category_bars(report, out / "localization_bars_filtered.png", pose="filtered"))
+            if report.kind != "segmentation":
+                for name, draw in figures:
+                    written.append(draw(out / name))
+    print_report(report)
+    if compare_to:
+        print_comparison(compare_reports(report, read_report(compare_to)), str(compare_to))
+    if written:
+        echo_summary([f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written[:4]) + (" ..." if len(written) > 4 else "")])
+
+
+def _localization(poses, labels, incorrect_threshold_mm, flip_threshold_deg, progress_bar):
+    from magsuture.metrics import plots as mplots
+    from magsuture.metrics.localization import LocalizationConfig
+    from magsuture.metrics.localization_eval import evaluate_localization, pair_poses_with_labels
+    from magsuture.metrics.report import Report
+
+    config = LocalizationConfig(incorrect_threshold_mm=incorrect_threshold_mm, flip_threshold_deg=flip_threshold_deg)
+    pairs = pair_poses_with_labels(poses, labels)
+    with progress_bar("evaluating", len(pairs), unit="video") as advance:
+        result = evaluate_localization(pairs, config=config, progress=advance)
+    report = Report("localization", result.rows, asdict(config), result.notes,
+                    [str(p) for pair in pairs for p in (pair.poses_path, pair.labels_path)])
+    names = _unique_names([v.name for v in result.videos])
+    figures = [
+        (f"errors_{n}.png", lambda path, v=v: mplots.error_timeline(v.errors["raw"], path, title=f"{v.name} (category {v.category})",
+                                                                 threshold_mm=config.incorrect_threshold_mm))
+        for n, v in zip(names, result.videos)
+    ]
+    return report, figures
+
+
+def _control(paths, settle_threshold_mm, saturation_fraction):
+    from magsuture.formats.servo_log import read_servo_log
+    from magsuture.metrics import plots as mplots
+    from magsuture.metrics.control import ControlConfig, control_notes, control_rows, current_limit, run_name, servo_series
+    from magsuture.metrics.report import Report
+
+    config = ControlConfig(settle_threshold_mm=settle_threshold_mm, saturation_fraction=saturation_fraction)
+    names = _unique_names([run_name(p) for p in paths])
+    logs = [read_servo_log(p) for p in paths]
+    series = [servo_series(lg, name=n) for lg, n in zip(logs, names)]
+    limits = [(n, *current_limit(lg.attrs)) for n, lg in zip(names, logs)]
+    report = Report("control", control_rows(series, config), asdict(config), control_notes(series, config, limits), [str(p) for p in paths])
+    figures = [
+        (f"servo_{s.name}.png", lambda path, s=s: mplots.servo_run_plot(s, path, dish_radius_mm=s.dish_radius_mm, threshold_mm=config.settle_threshold_mm))
+        for s in series
+    ]
+    return report, figures
