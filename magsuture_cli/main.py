@@ -23,6 +23,7 @@ from magsuture.errors import MsxError
 # name -> (module, one-line help). Only commands that work are listed.
 COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate-dish": ("magsuture_cli.calibrate_dish", "Find the Petri dish in a video or image; write dish.yaml."),
+    "annotate": ("magsuture_cli.annotate", "Label the needle by hand in a local web page (or import/export CSV/JSON); writes labels.h5."),
     "build-masks": ("magsuture_cli.build_masks", "Turn labels.h5 files into a training set (dataset.h5)."),
     "train": ("magsuture_cli.train", "Train the needle network on dataset.h5, cross-validated by video."),
     "eval": ("magsuture_cli.eval", "Score poses against labels, a model on a data set, or servo runs, the paper's way."),
