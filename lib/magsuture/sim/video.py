@@ -1,0 +1,165 @@
+"""Synthetic trials: a driven needle, rendered, with exact labels (``msx simulate``).
+
+The needle moves as a driven needle does: the ground-truth plant
+(:mod:`magsuture.sim.plant`) integrates it under a joystick-like sequence of
+coil currents (:mod:`magsuture.sim.drive`), and :mod:`magsuture.sim.render`
+draws each frame of a randomised scene of the paper's bench. The labels file
+has exactly the layout ``msx annotate`` writes.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from magsuture.errors import ConfigError, InputError
+from magsuture.formats.common import atomic_path
+from magsuture.formats.labels import CATEGORIES, ORIGIN, TissuePolygon, VideoLabels, write_labels
+from magsuture.formats.recipe import Recipe, read_manifest, write_manifest
+from magsuture.rig import Rig, load_rig
+from magsuture.sim.drive import DriveConfig, random_drive
+from magsuture.sim.plant import PlantConfig
+from magsuture.sim.render import SceneRenderer
+from magsuture.sim.scene import sample_scene, scene_to_dict
+from magsuture.video import VideoWriter
+
+__all__ = ["SimulatedVideo", "plant_config_from", "simulate_video", "simulate_dataset", "labels_path_for"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SimulatedVideo:
+    video: Path
+    labels: Path
+    n_frames: int
+    category: str
+    seed: int
+
+
+def labels_path_for(video: os.PathLike | str) -> Path:
+    """``trial.mp4`` -> ``trial.labels.h5`` beside it."""
+    v = Path(video)
+    return v.with_name(v.stem + ".labels.h5")
+
+
+def plant_config_from(overrides: dict[str, Any] | None) -> PlantConfig:
+    """A PlantConfig with ``overrides``; unknown keys are refused."""
+    overrides = dict(overrides or {})
+    allowed = {f.name for f in fields(PlantConfig)}
+    unknown = sorted(set(overrides) - allowed)
+    if unknown:
+        raise ConfigError(f"plant options: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+    try:
+        return PlantConfig(**overrides)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"plant options: {exc}") from None
+
+
+def simulate_video(
+    out: os.PathLike | str,
+    *,
+    category: str,
+    seconds: float,
+    seed: int,
+    fps: float = 60.0,
+    image_size: tuple[int, int] = (1280, 1024),
+    rig: Rig | None = None,
+    plant: dict[str, Any] | None = None,
+    progress: Callable[..., None] | None = None,
+) -> SimulatedVideo:
+    """Render one synthetic trial to ``out`` (mp4) and its labels beside it.
+
+    Parameters
+    ----------
+    out : path-like
+        The video file (``.mp4`` or ``.avi``); the labels go to :func:`labels_path_for`.
+    category : {"A", "B", "C", "D"}
+    seconds, fps : float
+    seed : int
+        Fixes the scene, the motion and the sensor noise: same seed, same frames and labels.
+    image_size : (width, height)
+    rig : Rig, optional
+        Default: the shipped default rig.
+    plant : mapping, optional
+        :class:`PlantConfig` overrides (friction, mismatch...).
+    """
+    if category not in CATEGORIES:
+        raise InputError(f"--category '{category}': expected one of A, B, C, D")
+    if not (seconds > 0 and fps > 0):
+        raise InputError(f"--seconds and --fps must be positive (got {seconds}, {fps})")
+    out = Path(out)
+    rig = rig or load_rig("default")
+    seeds = np.random.SeedSequence(seed).spawn(3)
+    scene_rng, drive_rng, render_rng = (np.random.default_rng(s) for s in seeds)
+    scene = sample_scene(category, scene_rng, image_size=image_size)
+    renderer = SceneRenderer(scene, render_rng)
+    record = random_drive(drive_rng, rig, duration_s=seconds, config=DriveConfig(control_rate_hz=fps), plant_config=plant_config_from(plant))
+    n = len(record.t_s)
+    labels = VideoLabels.empty(out.name, n, fps, image_size, category=category, dish=scene.dish, source="simulate")
+    labels.tissue = [TissuePolygon(p, 0, n - 1) for p in scene.tissue_polygons_px()]
+    centre_mm = record.centre_m * 1e3
+    # Per-frame velocity for motion blur: central differences of the true motion.
+    vel = np.gradient(centre_mm, axis=0) * fps if n > 1 else np.zeros_like(centre_mm)
+    omega = np.gradient(np.unwrap(record.theta)) * fps if n > 1 else np.zeros(n)
+    if progress:
+        progress(0, total=n)
+    labels_file = labels_path_for(out)
+    with VideoWriter(out, fps, image_size) as writer:
+        for i in range(n):
+            frame = renderer.render(centre_mm[i], float(record.theta[i]), velocity_mm_s=vel[i], omega=float(omega[i]), dt_s=1.0 / fps)
+            writer.write(frame.frame_bgr)
+            labels.set_frame(i, tip_px=frame.tip_px, tail_px=frame.tail_px, tip_visible=frame.tip_visible,
+                             tail_visible=frame.tail_visible, origin="simulated", keyframe=True)
+            # The exact pose, not the one recomputed from rounded endpoints.
+            labels.center_px[i] = frame.center_px
+            labels.theta[i] = frame.theta
+            if progress:
+                progress(1)
+    write_labels(labels_file, labels)
+    return SimulatedVideo(out, labels_file, n, category, seed)
+
+
+def simulate_dataset(
+    recipe: Recipe,
+    out_dir: os.PathLike | str,
+    *,
+    progress: Callable[..., None] | None = None,
+) -> list[SimulatedVideo]:
+    """Render every video of ``recipe`` into ``out_dir`` with a manifest; resumes an interrupted run.
+
+    A video counts as done once it is listed in ``out_dir/manifest.yaml``; the
+    manifest is rewritten (atomically) after each video, so an interruption
+    loses at most the video in progress.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    manifest_path = out_dir / "manifest.yaml"
+    manifest: dict[str, Any] = {"recipe": recipe.name, "videos": []}
+    if manifest_path.exists():
+        manifest = read_manifest(manifest_path)
+        if manifest.get("recipe") != recipe.name:
+            raise InputError(f"{manifest_path}: belongs to recipe '{manifest.get('recipe')}', not '{recipe.name}'; use another --out")
+    done = {v["name"] for v in manifest["videos"] if (out_dir / v["video"]).exists() and (out_dir / v["labels"]).exists()}
+    jobs = recipe.jobs()
+    frames_per_video = int(round(recipe.seconds * recipe.fps))
+    todo = [j for j in jobs if j.name not in done]
+    if progress:
+        progress(0, total=len(todo) * frames_per_video)
+    results = []
+    for job in todo:
+        sim = simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
+                             image_size=recipe.image_size, plant=recipe.plant,
+                             progress=(lambda n=1, **kw: progress(n, **{k: v for k, v in kw.items() if k != "total"})) if progress else None)
+        manifest["videos"] = [v for v in manifest["videos"] if v["name"] != job.name] + [
+            {"name": job.name, "category": job.category, "seed": job.seed, "video": sim.video.name, "labels": sim.labels.name, "frames": sim.n_frames}
+        ]
+        write_manifest(manifest_path, manifest)
+        results.append(sim)
+    return results

@@ -1,0 +1,67 @@
+"""msx simulate: deterministic trials whose labels say where the rendered needle is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magsuture.errors import ConfigError, InputError
+from magsuture.formats.labels import ORIGIN, read_labels
+from magsuture.formats.recipe import Recipe, read_manifest
+from magsuture.sim.video import labels_path_for, plant_config_from, simulate_dataset, simulate_video
+from magsuture.video import VideoFileSource
+
+
+def _frames(path):
+    with VideoFileSource(path) as src:
+        return [f.image for f in src]
+
+
+def test_same_seed_same_frames_and_labels(tmp_path):
+    a = simulate_video(tmp_path / "a.mp4", category="C", seconds=0.3, seed=5, fps=20, image_size=(256, 208))
+    b = simulate_video(tmp_path / "b.mp4", category="C", seconds=0.3, seed=5, fps=20, image_size=(256, 208))
+    la, lb = read_labels(a.labels), read_labels(b.labels)
+    assert la.n_frames == 6 and a.n_frames == 6
+    np.testing.assert_array_equal(la.center_px, lb.center_px)
+    np.testing.assert_array_equal(la.theta, lb.theta)
+    for fa, fb in zip(_frames(a.video), _frames(b.video)):
+        np.testing.assert_array_equal(fa, fb)
+    c = simulate_video(tmp_path / "c.mp4", category="C", seconds=0.3, seed=6, fps=20, image_size=(256, 208))
+    assert not np.allclose(read_labels(c.labels).center_px, la.center_px)
+
+
+def test_labels_are_complete_and_consistent(tmp_path):
+    sim = simulate_video(tmp_path / "t.mp4", category="D", seconds=1.5, seed=2, fps=10, image_size=(320, 256))
+    lab = read_labels(labels_path_for(sim.video))
+    assert lab.category == "D" and lab.source == "simulate" and lab.dish is not None
+    assert lab.present.all() and (lab.origin == ORIGIN["simulated"]).all()
+    assert len(lab.tissue) >= 1  # D has tissue
+    # The full needle is 23.5 mm between the labelled ends, and the centre is their midpoint.
+    length_mm = np.linalg.norm(lab.dish.px_to_mm(lab.tip_px) - lab.dish.px_to_mm(lab.tail_px), axis=1)
+    np.testing.assert_allclose(length_mm, 23.5, atol=1e-6)
+    np.testing.assert_allclose(lab.center_px, (lab.tip_px + lab.tail_px) / 2, atol=1e-9)
+    # The needle stays inside the dish and moves (it is driven, not frozen).
+    r = np.linalg.norm(lab.dish.px_to_mm(lab.center_px), axis=1)
+    assert (r < 42.5).all()
+    moved = np.ptp(lab.center_px, axis=0).max() > 0.5 or np.ptp(np.unwrap(lab.theta)) > np.radians(1)
+    assert moved
+
+
+def test_dataset_resumes_from_manifest(tmp_path):
+    recipe = Recipe(name="t", seed=3, fps=10, image_size=(192, 160), seconds=0.2, videos={"A": 1, "B": 1})
+    first = simulate_dataset(recipe, tmp_path)
+    assert [s.category for s in first] == ["A", "B"]
+    manifest = read_manifest(tmp_path / "manifest.yaml")
+    assert {v["name"] for v in manifest["videos"]} == {"t_A_000", "t_B_000"}
+    # A second run finds everything done; a deleted video is rendered again.
+    assert simulate_dataset(recipe, tmp_path) == []
+    (tmp_path / "t_B_000.mp4").unlink()
+    again = simulate_dataset(recipe, tmp_path)
+    assert [s.category for s in again] == ["B"]
+
+
+def test_bad_inputs_are_refused(tmp_path):
+    with pytest.raises(InputError, match="category"):
+        simulate_video(tmp_path / "x.mp4", category="E", seconds=1, seed=0)
+    with pytest.raises(ConfigError, match="unknown key"):
+        plant_config_from({"frictoin": True})
