@@ -28,6 +28,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("magsuture_cli.train", "Train the needle network on dataset.h5, cross-validated by video."),
     "eval": ("magsuture_cli.eval", "Score poses against labels, a model on a data set, or servo runs, the paper's way."),
     "localize-video": ("magsuture_cli.localize_video", "Localize the needle in every frame of videos; write poses.h5."),
+    "plan-path": ("magsuture_cli.plan_path", "Plan the needle tip's reference path (running suture or waypoints); write path.yaml."),
+    "servo": ("magsuture_cli.servo", "Steer the needle along a path in closed loop (simulation or rig); stream servo.h5."),
     "simulate": ("magsuture_cli.simulate", "Render synthetic trials (video + exact labels) of the paper's bench."),
     "system": ("magsuture_cli.system", "Print versions and the compute device, for bug reports."),
 }

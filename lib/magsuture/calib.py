@@ -117,11 +117,53 @@ def fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
     return center + mean, radius
 
 
-def _edge_points(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig) -> tuple[np.ndarray, np.ndarray]:
+def _radial_profiles(gray: np.ndarray, center: np.ndarray, radii: np.ndarray, n_rays: int) -> tuple[np.ndarray, np.ndarray]:
+    """Brightness along ``n_rays`` rays at ``radii``: profiles (n_rays, R) and an inside-image mask."""
+    h, w = gray.shape
+    angles = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+    map_x = (center[0] + radii[None, :] * np.cos(angles)[:, None]).astype(np.float32)
+    map_y = (center[1] + radii[None, :] * np.sin(angles)[:, None]).astype(np.float32)
+    inside = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
+    return cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR), inside
+
+
+def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig) -> float:
+    """Radius of the innermost strong concentric edge in ``[0.88 r, 1.04 r]``.
+
+    A dish wall has two edges (liquid/wall and wall/outside) and the outer one,
+    often a bright highlight, is usually the stronger; the calibration wants the
+    inner one. The angular median of the radial profiles suppresses blood, tissue
+    and glare, leaving only what is concentric. Under a ring light the liquid's
+    edge is a meniscus, bright, meeting the darker wall: a step that falls going
+    outward, while the meniscus itself only ramps up. So the innermost falling
+    edge at least 40% as strong as the strongest falling edge is taken; where no
+    strong falling edge exists (a dark dish on a bright table has one rising
+    edge), the innermost edge at least 60% as strong as the strongest of either sign.
+    """
+    radii = np.arange(0.88 * radius, 1.04 * radius, 0.5)
+    profiles, inside = _radial_profiles(gray, center, radii, cfg.n_rays)
+    ok = inside.all(axis=1)
+    if ok.sum() < 0.2 * cfg.n_rays:
+        return radius
+    median = np.median(profiles[ok], axis=0)
+    signed = np.gradient(median)
+
+    def innermost_peak(g: np.ndarray, fraction: float) -> int | None:
+        peaks = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:]) & (g[1:-1] >= fraction * g.max())) + 1
+        return int(peaks[0]) if len(peaks) else None
+
+    falling = np.clip(-signed, 0, None)
+    k = innermost_peak(falling, 0.4) if falling.max() >= 0.3 * np.abs(signed).max() else None
+    if k is None:
+        k = innermost_peak(np.abs(signed), 0.6)
+    return float(radii[k]) if k is not None else radius
+
+
+def _edge_points(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig, half: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Strongest radial edge along each ray near ``radius``; returns points (K,2) and strengths (K,)."""
     h, w = gray.shape
     angles = np.linspace(0, 2 * np.pi, cfg.n_rays, endpoint=False)
-    half = max(6.0, cfg.search_frac * radius)
+    half = max(6.0, cfg.search_frac * radius) if half is None else half
     radii = np.arange(radius - half, radius + half, 0.5)
     cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
     map_x = (center[0] + radii[None, :] * cos).astype(np.float32)
@@ -215,13 +257,20 @@ def detect_dish(image_bgr: np.ndarray, config: DishDetectConfig = DishDetectConf
         center = np.array([cu, cv]) / scale
         radius = r / scale
         # Two passes: the Hough circle is coarse; re-search around the first refinement.
-        for _ in range(2):
-            pts, strength = _edge_points(gray_f, center, radius, config)
+        for half in (None, None, "inner"):
+            if half == "inner":
+                # The centre is right by now (both wall edges share it); move to the inner edge.
+                radius = _innermost_rim(gray_f, center, radius, config)
+                half = max(3.0, 0.012 * radius)
+            pts, strength = _edge_points(gray_f, center, radius, config, half)
             if len(pts) < 0.2 * config.n_rays:
                 break
             center, radius, inl = _robust_circle(pts, config.inlier_px, rng)
+            if half is None:
+                # Edge contrast against the wide window's typical gradient (the narrow
+                # window of the last pass is mostly edge and would understate it).
+                snr = np.median(strength[inl]) if inl.any() else 0.0
         else:
-            snr = np.median(strength[inl]) if inl.any() else 0.0
             # Score: share of rays agreeing with the circle, discounted for edges barely above noise.
             quality = float(inl.sum() / config.n_rays * min(1.0, snr / 4.0))
             if best is None or quality > best.quality:

@@ -1,0 +1,470 @@
+"""The fixed-rate servo loop: source -> sensor -> supervisor -> controller -> driver -> log.
+
+One tick at time ``t`` (seconds since the start, which is also the path's ``t = 0``):
+
+1. ``source``:   ``frame = source.read(t)`` (the simulated camera first advances the plant to ``t``);
+2. ``localize``: ``measurement = sensor.measure(frame, t)``; the supervisor trusts it, rejects a
+   jump, or coasts on the dipole model's prediction from the last trusted pose;
+3. ``control``:  ``currents = controller.step(pose, reference(t), dt)``, then the tracking and
+   command checks;
+4. ``driver``:   ``set_currents`` and ``read_currents`` (each bounded by a timeout), the read-back check;
+5. ``log``:      one ``/log`` row (``stage_ms[log]`` holds the previous row's write time, the
+   only one known when a row is written).
+
+In simulation the clock is simulated: ticks fall at exactly ``k / rate_hz`` and
+run as fast as the computer allows (``realtime=True`` paces them at the wall
+clock instead, as on a rig). A tick whose computation took longer than the
+period is marked ``deadline_missed``; at the wall clock late ticks are skipped,
+never bunched.
+
+Whatever ends the run (the path done, a safety stop, Ctrl-C, an exception) the
+coils are commanded to zero, that command is the log's last row, and the
+reason is an ``/events`` row; Ctrl-C and exceptions are re-raised afterwards.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import tempfile
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from magsuture.control.controller import TipController, predict_pose
+from magsuture.control.reference import Reference
+from magsuture.errors import ConfigError, DeviceError
+from magsuture.formats.path import SuturePath, write_path
+from magsuture.formats.servo_log import ServoLogWriter
+from magsuture.rig import Rig
+from magsuture.servo.drivers import GuardedDriver
+from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
+
+__all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
+
+log = logging.getLogger(__name__)
+
+STAGES = ("source", "localize", "control", "driver", "log")
+"""Names of the ``stage_ms`` columns, in order."""
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Timing of the loop.
+
+    Parameters
+    ----------
+    rate_hz : float
+        Ticks per second.
+    realtime : bool
+        Pace ticks at the wall clock (always so on a rig; in simulation the
+        default is simulated time, as fast as possible).
+    max_seconds : float or None
+        Stop after this long (loop time) even if the path is not done.
+    settle_s : float
+        Keep holding the last waypoint this long after the path ends.
+    progress_interval_s : float
+        Wall time between progress callbacks.
+    """
+
+    rate_hz: float = 30.0
+    realtime: bool = False
+    max_seconds: float | None = None
+    settle_s: float = 2.0
+    progress_interval_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ConfigError(f"--rate must be a positive number of Hz; got {self.rate_hz}")
+        if self.max_seconds is not None and not self.max_seconds > 0:
+            raise ConfigError(f"--seconds must be positive; got {self.max_seconds}")
+        if not self.settle_s >= 0:
+            raise ConfigError(f"settle_s must be >= 0; got {self.settle_s}")
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass
+class ServoResult:
+    """How a run ended, with a few numbers for the summary line.
+
+    Attributes
+    ----------
+    code : Status
+        The stop's status code (``END_OF_PATH`` for a completed path).
+    reason : str
+    ticks : int
+        Control ticks run (the zeroing row not counted).
+    t_s : float
+        Loop time at the stop.
+    log_path : Path
+    tip_rms_true_mm, tip_rms_measured_mm : float
+        RMS of ``|tip - reference|`` over the ticks with a true (simulation) or
+        trusted measured tip; NaN without any.
+    deadline_misses : int
+    zeroed : bool
+        Whether the zeroing command was acknowledged by the driver.
+    """
+
+    code: Status
+    reason: str
+    ticks: int
+    t_s: float
+    log_path: Path
+    tip_rms_true_mm: float
+    tip_rms_measured_mm: float
+    deadline_misses: int
+    zeroed: bool
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """True when the run ended normally (path done or time limit)."""
+        return not self.code.is_fault
+
+
+def path_yaml_text(path: SuturePath) -> str:
+    """The text :func:`magsuture.formats.path.write_path` would write for ``path``."""
+    with tempfile.TemporaryDirectory() as tmp:
+        target = Path(tmp) / "path.yaml"
+        write_path(target, path)
+        return target.read_text()
+
+
+def rig_yaml_text(rig: Rig) -> str:
+    """The rig's file body as YAML text (for the log's ``rig_yaml`` attribute)."""
+    return yaml.safe_dump(rig.to_yaml_body(), sort_keys=False)
+
+
+class _Clock:
+    """Tick times: simulated (``k * period``) or the wall clock (``time.monotonic``)."""
+
+    def __init__(self, period_s: float, realtime: bool) -> None:
+        self.period = period_s
+        self.realtime = realtime
+        self.t0 = time.monotonic()
+
+    def now(self, k: int) -> float:
+        return time.monotonic() - self.t0 if self.realtime else k * self.period
+
+    def next_tick(self, k: int) -> tuple[int, bool]:
+        """Wait for the next tick after ``k``; return it and whether ticks were skipped."""
+        if not self.realtime:
+            return k + 1, False
+        elapsed = time.monotonic() - self.t0
+        nxt = k + 1
+        skipped = False
+        if elapsed > nxt * self.period:
+            nxt = int(elapsed / self.period) + 1
+            skipped = True
+        delay = nxt * self.period - (time.monotonic() - self.t0)
+        if delay > 0:
+            time.sleep(delay)
+        return nxt, skipped
+
+
+def run_servo(
+    path: SuturePath,
+    rig: Rig,
+    *,
+    source: Any,
+    sensor: Any,
+    controller: TipController,
+    driver: Any,
+    log_path: Path | str,
+    safety: SafetyConfig | None = None,
+    loop: LoopConfig | None = None,
+    attrs: Mapping[str, Any] | None = None,
+    progress: Callable[[dict], None] | None = None,
+) -> ServoResult:
+    """Run the closed loop until the path is done or something stops it; log every tick.
+
+    Parameters
+    ----------
+    path : SuturePath
+        The tip's reference (its ``t = 0`` is the loop's start).
+    rig : Rig
+        The controller's and supervisor's model of the hardware.
+    source : object
+        ``read(t_s)`` returning a frame (or None at the end); ``name``; ``close()``.
+    sensor : PoseSensor
+        ``measure(frame, t_s)`` returning a :class:`~magsuture.servo.sensors.Measurement`; ``name``.
+    controller : TipController
+    driver : CoilDriver
+        Wrapped in a :class:`~magsuture.servo.drivers.GuardedDriver` (timeouts) unless it is one;
+        a ``simulated`` driver in simulated time is called inline, without timeouts.
+    log_path : path-like
+        The ``servo.h5`` to write (replaced if it exists).
+    safety : SafetyConfig
+    loop : LoopConfig
+    attrs : mapping
+        Extra or overriding root attributes of the log (``environment``, ``rig_yaml`` from the file...).
+    progress : callable or None
+        Called about every ``progress_interval_s`` with a dict: ``t_s``, ``duration_s``,
+        ``tip_error_mm``, ``tip_rms_mm``, ``rate_hz``, ``status``, ``ticks``.
+
+    Returns
+    -------
+    ServoResult
+
+    Raises
+    ------
+    KeyboardInterrupt, Exception
+        Re-raised after the coils were zeroed and the log closed.
+    """
+    safety = safety or SafetyConfig()
+    loop = loop or LoopConfig()
+    n = rig.n_coils
+    # A simulated amplifier in simulated time cannot hang, and a busy computer must not make it look hung.
+    inline = bool(getattr(driver, "simulated", False)) and not loop.realtime
+    guard = driver if isinstance(driver, GuardedDriver) else GuardedDriver(driver, safety.driver_timeout_s, inline=inline)
+    supervisor = SafetySupervisor(rig, safety)
+    reference = Reference(path)
+    half_mm = rig.needle_length_m * 1e3 / 2.0
+    gains = {
+        "controller": controller.config.to_dict(),
+        "current_limit_A": controller.current_limit_A,
+        "slew_limit_A_per_s": controller.slew_limit_A_per_s,
+        "safety": safety.to_dict(),
+        "loop": asdict(loop),
+    }
+    all_attrs: dict[str, Any] = {
+        "rig": rig.name,
+        "rig_yaml": rig_yaml_text(rig),
+        "path_yaml": path_yaml_text(path),
+        "gains": json.dumps(gains),
+        "source": str(getattr(source, "name", type(source).__name__)),
+        "driver": guard.name,
+        "localizer": str(getattr(sensor, "name", type(sensor).__name__)),
+        "rate_hz": float(loop.rate_hz),
+        "realtime": bool(loop.realtime),
+        "environment": "none",
+    }
+    all_attrs.update(dict(attrs or {}))
+    writer = ServoLogWriter(log_path, stage_names=STAGES, status_names=STATUS_NAMES, attrs=all_attrs)
+    clock = _Clock(loop.period_s, loop.realtime)
+
+    zeros = np.zeros(n)
+    nan2 = np.full(2, np.nan)
+    last = {"ref": nan2, "meas_tip": nan2, "true_tip": nan2, "meas_center": nan2, "theta_meas": np.nan, "theta_true": np.nan}
+    stage_ms = np.zeros(len(STAGES), dtype=np.float32)
+    events: list[tuple[float, str]] = []
+    sums = {"true": 0.0, "n_true": 0, "meas": 0.0, "n_meas": 0}
+    counters = {"ticks": 0, "misses": 0}
+    t = 0.0
+    k = 0
+    stop: Stop | None = None
+    pending: BaseException | None = None
+    stage = "startup"
+
+    def event(code: Status, reason: str, at: float) -> None:
+        events.append((at, reason))
+        writer.event(t_s=at, tick=k, code=int(code), reason=reason)
+        (log.warning if code.is_fault or code == Status.ZEROING_FAILED else log.info)("servo t=%.3f s: %s", at, reason)
+
+    try:
+        event(Status.STARTED, f"servo started: {len(reference.waypoints_mm)} waypoints, {reference.duration_s:.1f} s at {loop.rate_hz:g} Hz", 0.0)
+        try:
+            identity = guard.open()
+            stop = supervisor.check_startup_readback(guard.read_currents())
+            if stop is None:
+                guard.enable()
+                guard.set_currents(zeros)
+                stop = supervisor.check_startup_readback(guard.read_currents())
+        except DeviceError as exc:
+            stop = Stop(Status.STARTUP_CHECK_FAILED, f"driver start-up check failed: {exc}")
+        if stop is None:
+            event(Status.DRIVER_READY, f"driver ready: {identity}", 0.0)
+        controller.reset()
+        clock = _Clock(loop.period_s, loop.realtime)
+        pose_for_prediction: tuple[np.ndarray, float, np.ndarray, float] | None = None
+        t_prev: float | None = None
+        last_progress = time.monotonic()
+        last_progress_ticks = 0
+        end_t = reference.duration_s + loop.settle_s
+        while stop is None:
+            t = clock.now(k)
+            tick_start = time.perf_counter()
+            stage = "source"
+            try:
+                frame = source.read(t)
+            except DeviceError as exc:
+                stop = Stop(Status.SOURCE_ENDED, f"frame source failed: {exc}")
+                break
+            if frame is None:
+                stop = Stop(Status.SOURCE_ENDED, "the frame source ended")
+                break
+            t1 = time.perf_counter()
+            stage = "localize"
+            measurement = sensor.measure(frame, t)
+            predicted = None
+            if pose_for_prediction is not None:
+                c0, th0, i0, tp = pose_for_prediction
+                predicted = predict_pose(rig, c0, th0, i0, t - tp)
+            verdict = supervisor.assess(measurement, t, predicted)
+            for code, why in verdict.events:
+                event(code, why, t)
+            ref = reference(t)
+            last["ref"] = ref.position_mm
+            true_center = getattr(frame, "true_center_mm", None)
+            if true_center is not None:
+                th_true = float(frame.true_theta)
+                last["true_tip"] = np.asarray(true_center) + half_mm * np.array([math.cos(th_true), math.sin(th_true)])
+                last["theta_true"] = th_true
+            if measurement.ok:
+                last["meas_center"] = np.asarray(measurement.center_mm, dtype=float)
+                last["meas_tip"] = measurement.tip_mm(2 * half_mm)
+                last["theta_meas"] = float(measurement.theta)
+            else:
+                last["meas_center"], last["meas_tip"], last["theta_meas"] = nan2, nan2, np.nan
+            t2 = time.perf_counter()
+            if verdict.stop is not None:
+                stop = verdict.stop
+                break
+            stage = "control"
+            status = verdict.status
+            if verdict.center_mm is None:
+                currents = zeros  # nothing trusted yet: hold still until the first localization
+            else:
+                dt = loop.period_s if t_prev is None else t - t_prev
+                out = controller.step(verdict.center_mm, verdict.theta, ref, dt)
+                currents = out.currents_A
+                stop = supervisor.check_tracking(float(np.linalg.norm(out.tip_error_mm))) or supervisor.check_command(currents)
+                if stop is not None:
+                    break
+                if status == Status.OK and out.saturated:
+                    status = Status.SATURATED
+            t3 = time.perf_counter()
+            stage = "driver"
+            try:
+                guard.set_currents(currents)
+                read = guard.read_currents()
+            except DeviceError as exc:
+                stop = Stop(Status.DRIVER_ERROR, f"driver failed: {exc}")
+                break
+            readback_stop = supervisor.check_readback(currents, read)
+            t4 = time.perf_counter()
+            stage = "log"
+            if verdict.center_mm is not None:
+                pose_for_prediction = (verdict.center_mm, float(verdict.theta), currents.copy(), t)
+            elapsed = t4 - tick_start
+            missed = elapsed > loop.period_s or (loop.realtime and clock.now(k) - k * loop.period_s > loop.period_s)
+            stage_ms[:4] = np.array([t1 - tick_start, t2 - t1, t3 - t2, t4 - t3], dtype=np.float32) * 1e3
+            writer.tick(
+                tick=k, t_s=t, tip_ref_mm=ref.position_mm, tip_measured_mm=last["meas_tip"], tip_true_mm=last["true_tip"],
+                center_measured_mm=last["meas_center"], theta_measured=last["theta_meas"], theta_true=last["theta_true"],
+                currents_cmd_A=currents, currents_read_A=np.full(n, np.nan) if read is None else read,
+                status=int(status), deadline_missed=bool(missed), stage_ms=stage_ms.copy(),
+            )
+            stage_ms[4] = (time.perf_counter() - t4) * 1e3
+            counters["ticks"] += 1
+            counters["misses"] += int(missed)
+            if np.all(np.isfinite(last["true_tip"])):
+                sums["true"] += float(np.sum((last["true_tip"] - ref.position_mm) ** 2))
+                sums["n_true"] += 1
+            if verdict.status == Status.OK:
+                tip_trusted = controller.tip_of(verdict.center_mm, verdict.theta)
+                sums["meas"] += float(np.sum((tip_trusted - ref.position_mm) ** 2))
+                sums["n_meas"] += 1
+            if readback_stop is not None:
+                stop = readback_stop
+                break
+            if progress is not None and time.monotonic() - last_progress >= loop.progress_interval_s:
+                now = time.monotonic()
+                err_tip = last["true_tip"] if np.all(np.isfinite(last["true_tip"])) else last["meas_tip"]
+                key, nkey = ("true", "n_true") if sums["n_true"] else ("meas", "n_meas")
+                progress({
+                    "t_s": t, "duration_s": end_t, "ticks": counters["ticks"], "status": STATUS_NAMES[int(status)],
+                    "tip_error_mm": float(np.linalg.norm(err_tip - ref.position_mm)),
+                    "tip_rms_mm": math.sqrt(sums[key] / sums[nkey]) if sums[nkey] else float("nan"),
+                    "rate_hz": (counters["ticks"] - last_progress_ticks) / (now - last_progress),
+                })
+                last_progress, last_progress_ticks = now, counters["ticks"]
+            t_prev = t
+            if t >= end_t:
+                stop = Stop(Status.END_OF_PATH, f"path done at t = {t:.2f} s")
+                break
+            if loop.max_seconds is not None and t >= loop.max_seconds:
+                stop = Stop(Status.TIME_LIMIT, f"time limit of {loop.max_seconds:g} s reached")
+                break
+            k, _ = clock.next_tick(k)
+    except KeyboardInterrupt as exc:
+        stop = Stop(Status.INTERRUPTED, f"interrupted (Ctrl-C) during {stage}")
+        pending = exc
+    except Exception as exc:  # noqa: BLE001 - any failure must still zero the coils
+        stop = Stop(Status.EXCEPTION, f"{type(exc).__name__} during {stage}: {exc}")
+        pending = exc
+    finally:
+        if stop is None:  # e.g. SystemExit or GeneratorExit
+            stop = Stop(Status.EXCEPTION, f"loop left during {stage}")
+        zeroed = _shutdown(guard, writer, stop, k, clock.now(k) if loop.realtime else t, last, event, safety)
+        try:
+            source.close()
+        except Exception:  # noqa: BLE001 - closing a source must not mask the stop
+            log.exception("closing the frame source failed")
+    if pending is not None:
+        raise pending
+    return ServoResult(
+        code=stop.code,
+        reason=stop.reason,
+        ticks=counters["ticks"],
+        t_s=t,
+        log_path=Path(log_path),
+        tip_rms_true_mm=math.sqrt(sums["true"] / sums["n_true"]) if sums["n_true"] else float("nan"),
+        tip_rms_measured_mm=math.sqrt(sums["meas"] / sums["n_meas"]) if sums["n_meas"] else float("nan"),
+        deadline_misses=counters["misses"],
+        zeroed=zeroed,
+        events=events,
+    )
+
+
+def _shutdown(
+    guard: GuardedDriver,
+    writer: ServoLogWriter,
+    stop: Stop,
+    k: int,
+    t: float,
+    last: dict,
+    event: Callable[[Status, str, float], None],
+    safety: SafetyConfig,
+) -> bool:
+    """Zero the coils, log the zeroing row and the stop, disable and close the driver and the log."""
+    n = guard.n_coils
+    zeros = np.zeros(n)
+    read = None
+    failure = None
+    try:
+        guard.set_currents(zeros, timeout_s=safety.zero_timeout_s)
+        try:
+            read = guard.read_currents(timeout_s=safety.driver_timeout_s)
+        except DeviceError:
+            read = None
+    except (DeviceError, KeyboardInterrupt) as exc:
+        failure = exc
+    try:
+        writer.tick(
+            tick=k, t_s=t, tip_ref_mm=last["ref"], tip_measured_mm=last["meas_tip"], tip_true_mm=last["true_tip"],
+            center_measured_mm=last["meas_center"], theta_measured=last["theta_meas"], theta_true=last["theta_true"],
+            currents_cmd_A=zeros, currents_read_A=np.full(n, np.nan) if read is None else read,
+            status=int(stop.code), deadline_missed=False, stage_ms=np.zeros(len(STAGES), dtype=np.float32),
+        )
+        event(stop.code, stop.reason, t)
+        if failure is not None:
+            event(Status.ZEROING_FAILED, f"the zeroing command was not confirmed: {failure}", t)
+        for method in ("disable", "close"):
+            try:
+                getattr(guard, method)(timeout_s=safety.driver_timeout_s)
+            except (DeviceError, KeyboardInterrupt) as exc:
+                if failure is None:
+                    event(Status.ZEROING_FAILED, f"driver {method} failed after zeroing: {exc}", t)
+    finally:
+        writer.close()
+    return failure is None

@@ -1,0 +1,146 @@
+"""Numbers from a ``servo.h5``: tip-tracking error and loop timing.
+
+Tracking statistics use the control ticks only (the final zeroing row is
+excluded). ``true`` errors compare the simulation's true tip with the
+reference (NaN on a rig); ``measured`` errors the localized tip (what a rig
+can report); their difference, ``localization``, compares the localized tip
+with the true one. Running the same path with the ideal (ground-truth)
+localizer and with the network localizer separates control error from
+localization error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from magsuture.formats.servo_log import ServoLog
+from magsuture.servo.safety import Status
+
+__all__ = ["TrackingSummary", "TimingSummary", "tracking_summary", "timing_summary"]
+
+
+def _rms(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x**2))) if len(x) else float("nan")
+
+
+@dataclass(frozen=True)
+class TrackingSummary:
+    """Tip tracking of one run (mm).
+
+    Attributes
+    ----------
+    ticks : int
+    duration_s : float
+    rms_true_mm, max_true_mm : float
+        ``|tip_true - tip_ref|`` (NaN on a rig).
+    rms_measured_mm : float
+        ``|tip_measured - tip_ref|`` over ticks with a localization.
+    localization_rms_mm : float
+        ``|tip_measured - tip_true|`` (simulation only).
+    detected_fraction : float
+        Ticks with a localization.
+    status_counts : dict
+        Ticks per status name.
+    stop : str
+        Name of the final row's status.
+    """
+
+    ticks: int
+    duration_s: float
+    rms_true_mm: float
+    max_true_mm: float
+    rms_measured_mm: float
+    localization_rms_mm: float
+    detected_fraction: float
+    status_counts: dict
+    stop: str
+
+
+def tracking_summary(log: ServoLog) -> TrackingSummary:
+    """Tracking statistics of a run read with :func:`~magsuture.formats.servo_log.read_servo_log`."""
+    rows = log.log
+    status = rows["status"]
+    running = status < 100
+    ref = rows["tip_ref_mm"][running]
+    true = rows["tip_true_mm"][running]
+    meas = rows["tip_measured_mm"][running]
+    err_true = np.linalg.norm(true - ref, axis=1)
+    err_meas = np.linalg.norm(meas - ref, axis=1)
+    err_loc = np.linalg.norm(meas - true, axis=1)
+    names = {int(k): v for k, v in _status_names(log).items()}
+    counts: dict[str, int] = {}
+    for code in np.unique(status):
+        counts[names.get(int(code), str(int(code)))] = int(np.sum(status == code))
+    t = rows["t_s"][running]
+    finite_true = err_true[np.isfinite(err_true)]
+    return TrackingSummary(
+        ticks=int(running.sum()),
+        duration_s=float(t[-1] - t[0]) if len(t) else 0.0,
+        rms_true_mm=_rms(err_true),
+        max_true_mm=float(finite_true.max()) if len(finite_true) else float("nan"),
+        rms_measured_mm=_rms(err_meas),
+        localization_rms_mm=_rms(err_loc),
+        detected_fraction=float(np.mean(np.all(np.isfinite(meas), axis=1))) if len(meas) else float("nan"),
+        status_counts=counts,
+        stop=names.get(int(status[-1]), str(int(status[-1]))) if len(status) else "none",
+    )
+
+
+def _status_names(log: ServoLog) -> dict:
+    import json
+
+    raw = log.attrs.get("status_names")
+    if isinstance(raw, str):
+        return json.loads(raw)
+    return {int(s): s.name.lower() for s in Status}
+
+
+@dataclass(frozen=True)
+class TimingSummary:
+    """Loop timing of one run.
+
+    Attributes
+    ----------
+    stage_names : list of str
+    p50_ms, p95_ms, max_ms : dict
+        Per stage, and ``"total"`` for the sum of the stages.
+    deadline_misses : int
+    ticks : int
+    period_ms : float
+    """
+
+    stage_names: list
+    p50_ms: dict
+    p95_ms: dict
+    max_ms: dict
+    deadline_misses: int
+    ticks: int
+    period_ms: float
+
+
+def timing_summary(log: ServoLog) -> TimingSummary:
+    """Per-stage latency percentiles and missed deadlines of a run."""
+    rows = log.log
+    running = rows["status"] < 100
+    stages = list(log.attrs.get("stage_names") or [])
+    ms = np.asarray(rows["stage_ms"][running], dtype=float)
+    columns = {name: ms[:, i] for i, name in enumerate(stages)}
+    columns["total"] = ms.sum(axis=1) if ms.size else np.zeros(0)
+
+    def pct(q: float) -> dict:
+        return {k: float(np.percentile(v, q)) if len(v) else float("nan") for k, v in columns.items()}
+
+    rate = float(log.attrs.get("rate_hz") or float("nan"))
+    return TimingSummary(
+        stage_names=stages,
+        p50_ms=pct(50),
+        p95_ms=pct(95),
+        max_ms={k: float(v.max()) if len(v) else float("nan") for k, v in columns.items()},
+        deadline_misses=int(np.sum(rows["deadline_missed"][running])),
+        ticks=int(running.sum()),
+        period_ms=1e3 / rate if math.isfinite(rate) and rate > 0 else float("nan"),
+    )

@@ -1,0 +1,309 @@
+"""The safety supervisor: which measurements to trust, and when to stop and zero the coils.
+
+A wrong current moves a needle in a patient, so every check errs toward
+stopping. Per tick the loop asks the supervisor to :meth:`~SafetySupervisor.assess`
+the localization against the pose the dipole model predicts from the last
+trusted one; the answer is the pose to control on and a status:
+
+* a measurement is **rejected** when it jumps implausibly from the prediction
+  (more than ``max_jump_mm`` or ``max_jump_deg``): a swapped tip and tail (a 180
+  degree jump) makes the plant look like ``-g`` and the loop run away, so such
+  a frame must never reach the controller;
+* without a trusted measurement the loop **coasts** on the prediction;
+* without one for ``stale_timeout_s`` it **stops**;
+* a trusted pose with either needle end outside the workspace (dish radius
+  minus the rig's margin) **stops**, as does a tip error above
+  ``max_tracking_error_mm`` (a runaway), a non-finite or over-limit command,
+  a driver that fails or does not answer within ``driver_timeout_s``, and a
+  read-back that disagrees with the command for ``readback_bad_ticks`` ticks.
+
+Every stop zeroes the currents (:mod:`magsuture.servo.loop`), and is logged in
+``/events`` with its reason. Status codes below 100 describe a running tick;
+100 and above are stops (the status of the final, zeroing row).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from magsuture.errors import ConfigError
+from magsuture.frames import angle_difference
+from magsuture.rig import Rig
+from magsuture.servo.sensors import Measurement
+
+__all__ = ["Status", "STATUS_NAMES", "SafetyConfig", "Stop", "Assessment", "SafetySupervisor"]
+
+_MM = 1e-3
+
+
+class Status(IntEnum):
+    """Tick statuses (``/log/status``) and event codes (``/events/code``)."""
+
+    OK = 0
+    SATURATED = 1
+    COASTING = 2
+    REJECTED_JUMP = 3
+    # events that are not stops
+    STARTED = 50
+    DRIVER_READY = 51
+    LOCALIZATION_LOST = 52
+    LOCALIZATION_REGAINED = 53
+    ZEROING_FAILED = 54
+    # stops
+    END_OF_PATH = 100
+    TIME_LIMIT = 101
+    INTERRUPTED = 102
+    EXCEPTION = 103
+    STALE_LOCALIZATION = 104
+    OUTSIDE_WORKSPACE = 105
+    DRIVER_ERROR = 106
+    READBACK_MISMATCH = 107
+    TRACKING_LOST = 108
+    STARTUP_CHECK_FAILED = 109
+    INVALID_COMMAND = 110
+    SOURCE_ENDED = 111
+
+    @property
+    def is_stop(self) -> bool:
+        return self.value >= 100
+
+    @property
+    def is_fault(self) -> bool:
+        """A stop that is not a normal end (path done, time limit)."""
+        return self.value >= 100 and self not in (Status.END_OF_PATH, Status.TIME_LIMIT)
+
+
+STATUS_NAMES: dict[int, str] = {int(s): s.name.lower() for s in Status}
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits of the supervisor; defaults after ``DESIGN.md`` (safety behaviour a rig expects).
+
+    Parameters
+    ----------
+    stale_timeout_s : float
+        Longest time without a trusted localization before a stop.
+    max_jump_mm, max_jump_deg : float
+        Largest plausible difference between a measurement and the predicted pose.
+    workspace_margin_mm : float or None
+        How far inside the rim both needle ends must stay; None takes the rig's.
+    max_tracking_error_mm : float
+        Largest tip error before the run is judged lost.
+    driver_timeout_s : float
+        Longest a driver call may take.
+    zero_timeout_s : float
+        How long the zeroing command at a stop may take (a driver that was hung
+        gets this long to recover).
+    readback_tolerance_A, readback_relative : float
+        A read-back disagrees when ``|read - cmd| > tolerance + relative |cmd|`` on any coil.
+    readback_bad_ticks : int
+        Consecutive disagreeing ticks before a stop (amplifiers lag a little).
+    startup_zero_tolerance_A : float
+        At start-up the driver must read back within this of zero.
+    """
+
+    stale_timeout_s: float = 0.5
+    max_jump_mm: float = 2.0
+    max_jump_deg: float = 20.0
+    workspace_margin_mm: float | None = None
+    max_tracking_error_mm: float = 10.0
+    driver_timeout_s: float = 0.25
+    zero_timeout_s: float = 2.0
+    readback_tolerance_A: float = 0.3
+    readback_relative: float = 0.05
+    readback_bad_ticks: int = 3
+    startup_zero_tolerance_A: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if value is None:
+                continue
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"safety: {name} must be a non-negative number; got {value}")
+        for name in ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"safety: {name} must be positive; got {getattr(self, name)}")
+        if int(self.readback_bad_ticks) < 1:
+            raise ConfigError("safety: readback_bad_ticks must be >= 1")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A reason to stop: a status code (>= 100) and a sentence for people."""
+
+    code: Status
+    reason: str
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """The supervisor's verdict on one tick's localization.
+
+    Attributes
+    ----------
+    center_mm : numpy.ndarray, shape (2,) or None
+        The pose to control on (measured or predicted); None before any trusted pose.
+    theta : float or None
+    status : Status
+        ``OK``, ``COASTING`` or ``REJECTED_JUMP``.
+    stop : Stop or None
+    events : list of (Status, str)
+        Notable changes (localization lost or regained) to log.
+    """
+
+    center_mm: np.ndarray | None
+    theta: float | None
+    status: Status
+    stop: Stop | None
+    events: list[tuple[Status, str]]
+
+
+class SafetySupervisor:
+    """Stateful checks of one run (create one per run).
+
+    Parameters
+    ----------
+    rig : Rig
+    config : SafetyConfig
+    """
+
+    def __init__(self, rig: Rig, config: SafetyConfig | None = None) -> None:
+        self.rig = rig
+        self.config = config or SafetyConfig()
+        margin_mm = rig.workspace_margin_m / _MM if self.config.workspace_margin_mm is None else self.config.workspace_margin_mm
+        self.workspace_radius_mm = rig.dish_radius_m / _MM - margin_mm
+        self.half_length_mm = rig.needle_length_m / _MM / 2.0
+        self.current_limit_A = rig.current_limit_A
+        self._last_trusted_t: float | None = None
+        self._start_t: float | None = None
+        self._lost = False
+        self._bad_readbacks = 0
+
+    def outside_workspace(self, center_mm: np.ndarray, theta: float) -> str | None:
+        """Why a pose leaves the workspace (naming the end and its distance), or None."""
+        h = self.half_length_mm * np.array([math.cos(theta), math.sin(theta)])
+        for end, point in (("tip", center_mm + h), ("tail", center_mm - h)):
+            dist = float(np.linalg.norm(point))
+            if dist > self.workspace_radius_mm:
+                return (
+                    f"needle {end} at ({point[0]:.1f}, {point[1]:.1f}) mm is {dist:.1f} mm from the dish centre; "
+                    f"the workspace ends at {self.workspace_radius_mm:.1f} mm"
+                )
+        return None
+
+    def assess(
+        self,
+        measurement: Measurement,
+        t_s: float,
+        predicted: tuple[np.ndarray, float] | None,
+    ) -> Assessment:
+        """Trust, reject or miss this tick's measurement, and decide on a stop.
+
+        Parameters
+        ----------
+        measurement : Measurement
+        t_s : float
+            Loop time of the tick.
+        predicted : (center_mm, theta) or None
+            The model's prediction from the last trusted pose (None before the first).
+        """
+        cfg = self.config
+        if self._start_t is None:
+            self._start_t = t_s
+        events: list[tuple[Status, str]] = []
+        status = Status.OK
+        center: np.ndarray | None = None
+        theta: float | None = None
+        if measurement.ok:
+            center, theta = np.asarray(measurement.center_mm, dtype=float), float(measurement.theta)
+            if predicted is not None:
+                jump_mm = float(np.linalg.norm(center - predicted[0]))
+                jump_deg = abs(math.degrees(float(angle_difference(theta, predicted[1]))))
+                if jump_mm > cfg.max_jump_mm or jump_deg > cfg.max_jump_deg:
+                    status = Status.REJECTED_JUMP
+                    reason = f"localization jumped {jump_mm:.2f} mm / {jump_deg:.1f} deg from the predicted pose"
+                    center, theta = None, None
+        else:
+            status = Status.COASTING
+            reason = measurement.reason or "no localization"
+        if center is not None:
+            self._last_trusted_t = t_s
+            if self._lost:
+                events.append((Status.LOCALIZATION_REGAINED, "localization regained"))
+                self._lost = False
+            why = self.outside_workspace(center, theta)
+            if why:
+                return Assessment(center, theta, status, Stop(Status.OUTSIDE_WORKSPACE, why), events)
+            return Assessment(center, theta, status, None, events)
+        if not self._lost:
+            events.append((Status.LOCALIZATION_LOST, f"localization lost: {reason}"))
+            self._lost = True
+        since = self._last_trusted_t if self._last_trusted_t is not None else self._start_t
+        stale_for = t_s - since
+        if stale_for > cfg.stale_timeout_s:
+            what = "no trusted localization" if self._last_trusted_t is not None else "no localization since the start"
+            stop = Stop(Status.STALE_LOCALIZATION, f"{what} for {stale_for:.2f} s (timeout {cfg.stale_timeout_s:g} s); last: {reason}")
+            return Assessment(None, None, status, stop, events)
+        if predicted is None:
+            return Assessment(None, None, status, None, events)
+        return Assessment(np.asarray(predicted[0], dtype=float), float(predicted[1]), status, None, events)
+
+    def check_tracking(self, tip_error_mm: float) -> Stop | None:
+        """A stop when the tip is further from the reference than ``max_tracking_error_mm``."""
+        if tip_error_mm > self.config.max_tracking_error_mm:
+            return Stop(
+                Status.TRACKING_LOST,
+                f"tip is {tip_error_mm:.1f} mm from the reference (limit {self.config.max_tracking_error_mm:g} mm)",
+            )
+        return None
+
+    def check_command(self, currents_A: np.ndarray) -> Stop | None:
+        """A stop for a non-finite command or one beyond the current limit (a controller fault)."""
+        i = np.asarray(currents_A, dtype=float)
+        if not np.all(np.isfinite(i)):
+            return Stop(Status.INVALID_COMMAND, f"controller produced non-finite currents {i.tolist()}")
+        if np.max(np.abs(i)) > self.current_limit_A + 1e-9:
+            return Stop(Status.INVALID_COMMAND, f"controller asked {np.max(np.abs(i)):.3f} A, beyond the {self.current_limit_A:g} A limit")
+        return None
+
+    def check_readback(self, commanded_A: np.ndarray, read_A: np.ndarray | None) -> Stop | None:
+        """A stop when the driver's read-back disagrees with the command for too many ticks."""
+        if read_A is None:
+            return None
+        cfg = self.config
+        read = np.asarray(read_A, dtype=float)
+        cmd = np.asarray(commanded_A, dtype=float)
+        bad = (~np.isfinite(read)) | (np.abs(read - cmd) > cfg.readback_tolerance_A + cfg.readback_relative * np.abs(cmd))
+        if not np.any(bad):
+            self._bad_readbacks = 0
+            return None
+        self._bad_readbacks += 1
+        if self._bad_readbacks >= cfg.readback_bad_ticks:
+            k = int(np.argmax(bad))
+            return Stop(
+                Status.READBACK_MISMATCH,
+                f"coil {k + 1} reads {read[k]:.3f} A for a command of {cmd[k]:.3f} A "
+                f"({self._bad_readbacks} ticks in a row); the driver or its current sensor is wrong",
+            )
+        return None
+
+    def check_startup_readback(self, read_A: np.ndarray | None) -> Stop | None:
+        """At start-up the coils must read back zero."""
+        if read_A is None:
+            return None
+        read = np.asarray(read_A, dtype=float)
+        if not np.all(np.isfinite(read)) or np.max(np.abs(read)) > self.config.startup_zero_tolerance_A:
+            return Stop(
+                Status.STARTUP_CHECK_FAILED,
+                f"the driver reads back {np.round(read, 3).tolist()} A before any command; expected zero "
+                f"(within {self.config.startup_zero_tolerance_A:g} A)",
+            )
+        return None

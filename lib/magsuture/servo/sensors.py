@@ -1,0 +1,165 @@
+"""Pose sensors: what the loop asks "where is the needle?" each tick.
+
+A :class:`PoseSensor` turns a frame into a :class:`Measurement` (centre and
+heading in the dish frame, or a failure with its reason; failures are values,
+never exceptions). :class:`GroundTruthSensor` reads the simulated needle's true
+pose from a :class:`~magsuture.servo.simcam.SimFrame`, optionally with gaussian
+noise, latency and dropped frames; :class:`LocalizerSensor` wraps the network
+localizer (:mod:`magsuture.localize`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from magsuture.errors import InputError
+from magsuture.frames import NEEDLE_LENGTH_MM, wrap_angle
+
+__all__ = ["Measurement", "PoseSensor", "GroundTruthSensor", "LocalizerSensor", "missing"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A localization result as the loop sees it.
+
+    Attributes
+    ----------
+    center_mm : numpy.ndarray, shape (2,)
+        Needle centre, dish frame (NaN when ``ok`` is False).
+    theta : float
+        Heading tail -> tip, radians (NaN when ``ok`` is False).
+    ok : bool
+    reason : str
+        Why there is no pose (empty when ``ok``).
+    latency_s : float
+        Age of the pose when it is returned (simulated, or the localizer's own).
+    """
+
+    center_mm: np.ndarray
+    theta: float
+    ok: bool
+    reason: str = ""
+    latency_s: float = 0.0
+
+    def tip_mm(self, needle_length_mm: float = NEEDLE_LENGTH_MM) -> np.ndarray:
+        """``center + (l/2) h`` (NaN when not ok)."""
+        return self.center_mm + 0.5 * needle_length_mm * np.array([math.cos(self.theta), math.sin(self.theta)])
+
+
+def missing(reason: str, latency_s: float = 0.0) -> Measurement:
+    """A failed measurement with ``reason``."""
+    return Measurement(np.full(2, np.nan), float("nan"), False, reason, latency_s)
+
+
+class PoseSensor(Protocol):
+    """Anything with ``measure(frame, t_s) -> Measurement`` and a ``name``."""
+
+    name: str
+
+    def measure(self, frame: Any, t_s: float) -> Measurement:  # pragma: no cover - protocol
+        ...
+
+
+class GroundTruthSensor:
+    """The ideal localizer of a simulation: the true pose, optionally degraded.
+
+    Parameters
+    ----------
+    noise_mm : float
+        Standard deviation of gaussian noise on each coordinate of the centre.
+    noise_deg : float
+        Standard deviation of gaussian noise on the heading.
+    latency_s : float
+        Return the pose of this long ago (the frames' truths are buffered).
+    dropout : float
+        Probability that a frame gives no measurement (reason ``"dropout"``).
+    rng : numpy.random.Generator or None
+        Required when any degradation is on.
+    """
+
+    name = "truth"
+
+    def __init__(
+        self,
+        *,
+        noise_mm: float = 0.0,
+        noise_deg: float = 0.0,
+        latency_s: float = 0.0,
+        dropout: float = 0.0,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        for label, value in (("noise_mm", noise_mm), ("noise_deg", noise_deg), ("latency_s", latency_s)):
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"ground-truth sensor: {label} must be >= 0; got {value}")
+        if not 0.0 <= dropout < 1.0:
+            raise InputError(f"ground-truth sensor: dropout must lie in [0, 1); got {dropout}")
+        if (noise_mm > 0 or noise_deg > 0 or dropout > 0) and rng is None:
+            raise InputError("ground-truth sensor: noise or dropout needs an rng")
+        self.noise_mm = float(noise_mm)
+        self.noise_rad = math.radians(noise_deg)
+        self.latency_s = float(latency_s)
+        self.dropout = float(dropout)
+        self.rng = rng
+        self._history: deque[tuple[float, np.ndarray, float]] = deque()
+
+    def measure(self, frame: Any, t_s: float) -> Measurement:
+        """The (degraded) true pose carried by ``frame`` (a SimFrame)."""
+        truth = getattr(frame, "true_center_mm", None)
+        if truth is None:
+            raise InputError("the ground-truth localizer needs a simulated source (--source sim)")
+        self._history.append((float(frame.time_s), np.asarray(truth, dtype=float), float(frame.true_theta)))
+        wanted = float(frame.time_s) - self.latency_s
+        while len(self._history) > 1 and self._history[1][0] <= wanted + 1e-12:
+            self._history.popleft()
+        t_pose, center, theta = self._history[0]
+        if t_pose > wanted + 1e-12:
+            return missing("latency: no pose old enough yet", self.latency_s)
+        if self.dropout > 0 and self.rng.random() < self.dropout:
+            return missing("dropout", self.latency_s)
+        if self.noise_mm > 0:
+            center = center + self.noise_mm * self.rng.standard_normal(2)
+        if self.noise_rad > 0:
+            theta = float(wrap_angle(theta + self.noise_rad * self.rng.standard_normal()))
+        return Measurement(center, float(theta), True, "", float(frame.time_s) - t_pose)
+
+
+class LocalizerSensor:
+    """Adapter from a :mod:`magsuture.localize` localizer to :class:`PoseSensor`.
+
+    Parameters
+    ----------
+    localizer : object
+        Has ``process(frame_bgr, frame_index, time_s)`` returning a result whose
+        ``estimate`` attribute (``"filtered"`` or ``"raw"``) holds ``center_mm``,
+        ``theta`` and ``detected`` (and, when not detected, a ``status`` or
+        ``reason``).
+    estimate : str
+        Which of the result's estimates to steer by; the filtered one (with the
+        paper's error correction) is the one to trust with a needle.
+    name : str
+    """
+
+    def __init__(self, localizer: Any, *, estimate: str = "filtered", name: str = "network") -> None:
+        self.localizer = localizer
+        self.estimate = estimate
+        self.name = name
+
+    def measure(self, frame: Any, t_s: float) -> Measurement:
+        image = getattr(frame, "image", None)
+        if image is None:
+            return missing("the source gave no image (a simulation without a renderer?)")
+        result = self.localizer.process(image, int(frame.index), float(t_s))
+        est = getattr(result, self.estimate, result)
+        if est is None or not bool(getattr(est, "detected", False)):
+            why = getattr(est, "status", None) or getattr(est, "reason", None) or getattr(result, "status", None) or "no detection"
+            return missing(str(why))
+        center = np.asarray(est.center_mm, dtype=float)
+        theta = float(est.theta)
+        if center.shape != (2,) or not np.all(np.isfinite(center)) or not math.isfinite(theta):
+            return missing("localizer returned a non-finite pose")
+        return Measurement(center, theta, True)

@@ -1,0 +1,137 @@
+"""Option parsing for ``msx servo``: build its source, driver, sensor and plant from strings."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from magsuture.errors import InputError
+
+__all__ = ["plant_config_from", "make_source", "make_driver", "make_sensor", "rig_file_text"]
+
+
+def rig_file_text(name_or_path: str) -> str:
+    """The text of the rig file ``--rig`` names (a shipped rig's name or a path), for the log."""
+    from magsuture.rig import RIGS_DIR
+
+    path = Path(name_or_path)
+    if not path.is_file():
+        path = RIGS_DIR / f"{name_or_path}.yaml"
+    return path.read_text()
+
+
+def plant_config_from(preset: str, yaml_file: str | None):
+    """A PlantConfig: the preset, then the YAML file's fields (unknown keys refused)."""
+    from dataclasses import fields, replace
+
+    import yaml
+
+    from magsuture.formats.common import reject_unknown_keys
+    from magsuture.sim.plant import PlantConfig
+
+    config = PlantConfig.ideal() if preset == "ideal" else PlantConfig()
+    if yaml_file:
+        body = yaml.safe_load(Path(yaml_file).read_text()) or {}
+        if not isinstance(body, dict):
+            raise InputError(f"--plant-config {yaml_file}: expected a mapping of PlantConfig fields")
+        reject_unknown_keys(yaml_file, body, tuple(f.name for f in fields(PlantConfig)))
+        try:
+            config = replace(config, **body)
+        except TypeError as exc:
+            raise InputError(f"--plant-config {yaml_file}: {exc}") from None
+    return config
+
+
+def make_source(spec: str, path, rig, plant_config, rng, category: str, *, render: bool = False, image_size=(1280, 1024)):
+    """``(source, driver or None, dish or None)`` for ``--source``; the simulated source brings its own driver.
+
+    With ``render``, the simulated camera draws each frame of a randomised scene of
+    ``category`` (:mod:`magsuture.sim.render`) from the plant's true state, and the dish is
+    calibrated on the first frame as a lab would (``msx calibrate-dish``), not taken from
+    the scene's ground truth.
+    """
+    if spec == "sim":
+        from magsuture.servo.simcam import simulated_rig
+
+        renderer = None
+        dish = None
+        if render:
+            from magsuture.calib import detect_dish
+            from magsuture.sim.render import SceneRenderer
+            from magsuture.sim.scene import sample_scene
+
+            scene = sample_scene(category, rng, image_size=image_size)
+            renderer = SceneRenderer(scene, rng)
+            dish = detect_dish(renderer.static_frame).dish
+        camera, driver, _plant = simulated_rig(path, rig, plant_config=plant_config, rng=rng, renderer=renderer)
+        camera.name = f"sim (category {category}, {'rendered' if render else 'no renderer'})"
+        return camera, driver, dish
+    from magsuture.servo.simcam import VideoServoSource
+    from magsuture.video import CameraSource, VideoFileSource
+
+    kind, _, arg = spec.partition(":")
+    if kind == "video" and arg:
+        return VideoServoSource(VideoFileSource(arg)), None, None
+    if kind == "camera" and arg:
+        return VideoServoSource(CameraSource(int(arg) if arg.isdigit() else arg)), None, None
+    raise InputError(f"--source {spec!r}: expected sim, video:FILE or camera:N")
+
+
+def make_driver(spec: str, options: tuple[str, ...], rig):
+    """The coil driver for ``--driver`` (not ``sim``)."""
+    from magsuture.servo.drivers import DryRunDriver, SerialDriver, load_driver_plugin
+
+    if spec == "dry-run":
+        return DryRunDriver(rig.n_coils)
+    if spec.startswith("serial:"):
+        port = spec.split(":", 1)[1]
+        if not port:
+            raise InputError("--driver serial:PORT needs a port, e.g. serial:/dev/ttyUSB0")
+        return SerialDriver(port, n_coils=rig.n_coils)
+    parsed = {}
+    for item in options:
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier():
+            raise InputError(f"--driver-option {item!r}: expected KEY=VALUE")
+        parsed[key] = _literal(value)
+    return load_driver_plugin(spec, parsed)
+
+
+def _literal(text: str):
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def make_sensor(kind: str, source: str, noise_mm: float, noise_deg: float, latency_s: float, dropout: float, rng, *,
+                dish=None, model=None, backend: str = "auto", threads: int | None = None):
+    """The pose sensor for ``--localizer``: the simulation's truth, or the network pipeline."""
+    if kind == "truth":
+        if source != "sim":
+            raise InputError("--localizer truth needs --source sim (a rig has no ground truth)")
+        from magsuture.servo.sensors import GroundTruthSensor
+
+        return GroundTruthSensor(noise_mm=noise_mm, noise_deg=noise_deg, latency_s=latency_s, dropout=dropout, rng=rng)
+    if kind != "network":
+        raise InputError(f"--localizer {kind!r}: expected truth or network")
+    if dish is None:
+        raise InputError("--localizer network needs the dish calibration: give --dish dish.yaml (msx calibrate-dish)")
+    import numpy as np
+
+    from magsuture.localize.config import LocalizerConfig
+    from magsuture.localize.pipeline import Localizer
+    from magsuture.models_dir import resolve_model_dir
+    from magsuture.nn.export import make_runner
+    from magsuture.nn.io import read_model_card
+    from magsuture.servo.sensors import LocalizerSensor
+
+    model_dir = resolve_model_dir(model)
+    card = read_model_card(model_dir)
+    runner = make_runner(model_dir, backend=backend, threads=threads)
+    size = card.input_size[0]
+    # Warm the runtime up: its first call allocates and would look like a stale localization.
+    runner(np.zeros((1, 3, size, size), np.float32))
+    localizer = Localizer(dish, runner, LocalizerConfig(input_size=size), rng=rng)
+    return LocalizerSensor(localizer, name=f"network ({model_dir.name})")

@@ -1,0 +1,112 @@
+"""``msx servo``: run the closed loop (simulated or on a rig) along a path; stream servo.h5."""
+
+from __future__ import annotations
+
+import click
+
+_SOURCE_HELP = "Frames: sim (the plant), video:FILE (replay) or camera:N (OpenCV camera N)."
+_DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/coil-protocol.md) or package.module:Class."
+
+
+@click.command("servo")
+@click.option("--path", "path_file", type=click.Path(exists=True, dir_okay=False), required=True, help="Reference path YAML (msx plan-path).")
+@click.option("--log", "log_file", type=click.Path(dir_okay=False), required=True, help="servo.h5 to write as the loop runs.")
+@click.option("--rig", "rig_name", default="default", help="Rig name or rig YAML (the controller's model).")
+@click.option("--sim", is_flag=True, help="Shorthand for --source sim --driver sim.")
+@click.option("--source", default="sim", help=_SOURCE_HELP)
+@click.option("--driver", default="sim", help=_DRIVER_HELP)
+@click.option("--driver-option", "driver_options", multiple=True, metavar="KEY=VALUE", help="Keyword argument for a plugin driver (repeatable).")
+@click.option("--localizer", type=click.Choice(["truth", "network"]), default="truth", help="Pose sensor: the simulation's true pose, or the network pipeline.")
+@click.option("--category", type=click.Choice(["A", "B", "C", "D"]), default="A", help="Environment (paper Sec. V-B) of the simulated scene.")
+@click.option("--model", default=None, help="Network localizer: model directory or name [default: the shipped model].")
+@click.option("--dish", "dish_file", type=click.Path(exists=True, dir_okay=False), default=None, help="Network localizer on a rig: dish.yaml (a simulation calibrates its own).")
+@click.option("--backend", type=click.Choice(["auto", "torch", "onnx"]), default="auto", help="Network localizer's inference runtime.")
+@click.option("--threads", type=int, default=None, help="Network localizer's inference threads.")
+@click.option("--rate", "rate_hz", type=float, default=30.0, help="Control rate, Hz.")
+@click.option("--seconds", "max_seconds", type=float, default=None, help="Stop after this many seconds even if the path is not done.")
+@click.option("--realtime", is_flag=True, help="Pace a simulation at the wall clock (a rig always is).")
+@click.option("--seed", type=int, default=0, help="Seed of the simulation's randomness (plant mismatch, noise).")
+@click.option("--plant", "plant_preset", type=click.Choice(["finite", "ideal"]), default="finite", help="Simulated plant: finite coils with friction and mismatch, or the controller's own dipole model.")
+@click.option("--plant-config", type=click.Path(exists=True, dir_okay=False), default=None, help="YAML of PlantConfig fields overriding --plant (friction, mismatch_scale, substep_s ...).")
+@click.option("--noise-mm", type=float, default=0.0, help="Ground-truth localizer: gaussian noise per centre coordinate, mm.")
+@click.option("--noise-deg", type=float, default=0.0, help="Ground-truth localizer: gaussian heading noise, degrees.")
+@click.option("--latency-ms", type=float, default=0.0, help="Ground-truth localizer: age of each pose, ms.")
+@click.option("--dropout", type=float, default=0.0, help="Ground-truth localizer: probability of a frame without a pose.")
+@click.option("--gain", "gain_per_s", type=float, default=2.0, help="Tip-tracking gain k, 1/s.")
+@click.option("--feedback-limit", "feedback_limit_mm_s", type=float, default=2.0, help="Saturation of the feedback term k e, mm/s.")
+@click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=5.0, help="Cap on the commanded tip speed, mm/s.")
+@click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
+@click.option("--stale-timeout", "stale_timeout_s", type=float, default=0.5, help="Zero the coils after this long without a trusted localization, s.")
+def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
+            realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
+            feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s) -> None:
+    """Steer the needle's tip along PATH, logging every tick to LOG.
+
+    Every stop (end of path, Ctrl-C, stale localization, a pose outside the
+    workspace, a driver fault) zeroes the coils and is recorded in the log's
+    /events; the zeroing command is the log's last row. Exits 1 on a safety stop.
+    """
+    import signal
+
+    import numpy as np
+
+    from magsuture.control.controller import ControllerConfig, TipController
+    from magsuture.errors import InputError, MsxError
+    from magsuture.formats.path import read_path
+    from magsuture.rig import load_rig
+    from magsuture.servo.loop import LoopConfig, run_servo
+    from magsuture.servo.safety import SafetyConfig
+    from magsuture_cli._common import stderr_is_terminal
+    from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, plant_config_from, rig_file_text
+
+    if sim:
+        source, driver = "sim", "sim"
+    path = read_path(path_file)
+    rig = load_rig(rig_name)
+    rng = np.random.default_rng(seed)
+    if (source == "sim") != (driver == "sim"):
+        raise InputError(f"--source {source} with --driver {driver}: the simulated plant moves only with --driver sim, and --driver sim drives only --source sim")
+    cam, drv, dish = make_source(source, path, rig, plant_config_from(plant_preset, plant_config), rng, category,
+                                 render=localizer == "network")
+    if dish_file:
+        from magsuture.formats.dish import read_dish
+
+        dish = read_dish(dish_file)
+    if driver != "sim":
+        drv = make_driver(driver, driver_options, rig)
+    sensor = make_sensor(localizer, source, noise_mm, noise_deg, latency_ms / 1e3, dropout, rng, dish=dish, model=model,
+                         backend=backend, threads=threads)
+    controller = TipController(rig, ControllerConfig(
+        gain_per_s=gain_per_s, feedback_limit_mm_s=feedback_limit_mm_s, tip_speed_limit_mm_s=tip_speed_limit_mm_s, reverse=reverse,
+    ))
+    environment = category if source == "sim" else "rig"
+    attrs = {"rig_yaml": rig_file_text(rig_name), "environment": environment, "source": source, "driver": driver, "localizer": localizer,
+             "path_file": str(path_file), "plant": plant_preset if source == "sim" else "none", "seed": int(seed)}
+    live = stderr_is_terminal()
+
+    def progress(info: dict) -> None:
+        if live:
+            click.echo(f"\r t {info['t_s']:7.1f}/{info['duration_s']:.0f} s  tip error {info['tip_error_mm']:6.3f} mm  "
+                       f"RMS {info['tip_rms_mm']:6.3f} mm  {info['rate_hz']:6.1f} ticks/s  {info['status']:<14}", nl=False, err=True)
+
+    def on_sigterm(signum, frame):  # a service manager's stop must zero the coils too
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        result = run_servo(path, rig, source=cam, sensor=sensor, controller=controller, driver=drv, log_path=log_file,
+                           safety=SafetyConfig(stale_timeout_s=stale_timeout_s),
+                           loop=LoopConfig(rate_hz=rate_hz, realtime=realtime or source != "sim", max_seconds=max_seconds),
+                           attrs=attrs, progress=progress)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if live:
+            click.echo("", err=True)
+    click.echo(
+        f"servo: {result.code.name.lower()} after {result.ticks} ticks ({result.t_s:.1f} s): tip RMS "
+        f"{result.tip_rms_true_mm:.3f} mm true, {result.tip_rms_measured_mm:.3f} mm measured; "
+        f"{result.deadline_misses} deadline misses; coils {'zeroed' if result.zeroed else 'NOT confirmed zero'}"
+    )
+    click.echo(f"wrote {log_file}", err=True)
+    if not result.ok:
+        raise MsxError(f"servo stopped: {result.reason}")

@@ -1,0 +1,86 @@
+"""``msx plan-path`` and ``msx servo`` through the real entry point (exit codes and messages)."""
+
+import numpy as np
+import pytest
+import yaml
+
+import magsuture_cli.main as msx_main
+from magsuture.formats.path import read_path
+from magsuture.formats.servo_log import read_servo_log
+from magsuture.servo.safety import Status
+
+
+@pytest.fixture(autouse=True)
+def registered(monkeypatch):
+    monkeypatch.setitem(msx_main.COMMANDS, "plan-path", ("magsuture_cli.plan_path", "Plan a tip path."))
+    monkeypatch.setitem(msx_main.COMMANDS, "servo", ("magsuture_cli.servo", "Run the closed loop."))
+
+
+@pytest.mark.parametrize("argv", [["plan-path", "--help"], ["plan-path", "running", "--help"], ["plan-path", "waypoints", "--help"], ["servo", "--help"]])
+def test_help_runs(argv, capsys):
+    assert msx_main.main(argv) == 0
+    assert "Usage" in capsys.readouterr().out
+
+
+def test_plan_running_writes_path_and_preview(tmp_path, capsys):
+    out, png = tmp_path / "running.yaml", tmp_path / "running.png"
+    code = msx_main.main(["plan-path", "running", "--tissue-center", "2", "-1", "--tissue-angle", "80", "--passes", "3",
+                          "--bite", "3", "--spacing", "5", "--speed", "0.2", "--out", str(out), "--preview", str(png)])
+    assert code == 0
+    path = read_path(out)
+    assert path.kind == "running" and len(path.waypoints_mm) == 6 and path.speed_mm_s == 0.2
+    assert path.tissue.center_mm == (2.0, -1.0) and png.stat().st_size > 1000
+    assert "running path: 6 waypoints, 43.0 mm, 215.0 s" in capsys.readouterr().out
+
+
+def test_plan_refuses_naming_the_waypoint(tmp_path, capsys):
+    out = tmp_path / "bad.yaml"
+    assert msx_main.main(["plan-path", "waypoints", "0,0", "20,0", "39,0", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "waypoint 2 (39.00, 0.00) mm" in err and "workspace ends" in err
+    assert not out.exists()
+    assert msx_main.main(["plan-path", "waypoints", "0,0", "oops", "--out", str(out)]) == 1
+    assert "waypoint 1 'oops': expected X,Y" in capsys.readouterr().err
+
+
+@pytest.fixture
+def short_path(tmp_path):
+    out = tmp_path / "short.yaml"
+    assert msx_main.main(["plan-path", "waypoints", "-3,0", "3,0", "--speed", "1.0", "--out", str(out)]) == 0
+    return out
+
+
+def test_servo_sim_runs_and_ends_with_zero(tmp_path, short_path, capsys):
+    plant_cfg = tmp_path / "plant.yaml"
+    plant_cfg.write_text(yaml.safe_dump({"substep_s": 1 / 60}))
+    log = tmp_path / "servo.h5"
+    code = msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal",
+                          "--plant-config", str(plant_cfg), "--seconds", "2", "--category", "C", "--noise-mm", "0.1"])
+    assert code == 0
+    assert "servo: time_limit after 61 ticks" in capsys.readouterr().out
+    result = read_servo_log(log)
+    np.testing.assert_array_equal(result.log["currents_cmd_A"][-1], 0.0)
+    assert result.log["status"][-1] == int(Status.TIME_LIMIT)
+    assert result.attrs["environment"] == "C" and result.attrs["localizer"] == "truth"
+    assert "# The default rig" in result.attrs["rig_yaml"]  # the file's own text
+
+
+def test_servo_refusals(tmp_path, short_path, capsys):
+    log = str(tmp_path / "servo.h5")
+    assert msx_main.main(["servo", "--path", str(short_path), "--log", log, "--source", "video:x.mp4"]) == 1
+    assert "the simulated plant moves only with --driver sim" in capsys.readouterr().err
+    bad = tmp_path / "plant.yaml"
+    bad.write_text("frictoin: false\n")
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--plant-config", str(bad)]) == 1
+    assert "frictoin" in capsys.readouterr().err
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer", "network", "--model", str(tmp_path / "nosuch")]) == 1
+    assert "nosuch" in capsys.readouterr().err
+
+
+def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):
+    log = tmp_path / "servo.h5"
+    code = msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal",
+                          "--dropout", "0.999", "--seed", "3"])
+    assert code == 1
+    assert "servo stopped: no localization since the start" in capsys.readouterr().err
+    assert read_servo_log(log).log["status"][-1] == int(Status.STALE_LOCALIZATION)

@@ -1,0 +1,305 @@
+"""The servo loop end to end in simulation: tracking, every safety stop, the log's last row."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from magsuture.control.controller import TipController
+from magsuture.errors import DeviceError
+from magsuture.formats.path import SuturePath
+from magsuture.formats.servo_log import read_servo_log
+from magsuture.rig import Rig
+from magsuture.servo.drivers import SerialDriver, SimDriver
+from magsuture.servo.emulator import open_pty_emulator
+from magsuture.servo.loop import STAGES, LoopConfig, run_servo
+from magsuture.servo.metrics import timing_summary, tracking_summary
+from magsuture.servo.safety import SafetyConfig, Status
+from magsuture.servo.sensors import GroundTruthSensor, Measurement, missing
+from magsuture.servo.simcam import simulated_rig
+from magsuture.sim.plant import PlantConfig
+
+RIG = Rig()
+FAST = replace(PlantConfig.ideal(), substep_s=1 / 60)
+PATH = SuturePath(np.array([[-4.0, -1.0], [3.0, -1.0], [3.0, 2.0]]), 1.0)
+
+
+def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None, loop=None, plant=FAST, **driver_kw):
+    camera, sim_driver, plant_obj = simulated_rig(path, RIG, plant_config=plant, rng=np.random.default_rng(0))
+    driver = sim_driver
+    if driver_cls is not SimDriver:
+        driver = driver_cls(**driver_kw)
+        camera.driver = driver
+    result = run_servo(
+        path, RIG, source=camera, sensor=sensor or GroundTruthSensor(), controller=TipController(RIG), driver=driver,
+        log_path=tmp_path / "servo.h5", safety=safety, loop=loop or LoopConfig(settle_s=0.5),
+    )
+    return result, read_servo_log(tmp_path / "servo.h5"), driver, plant_obj
+
+
+def _assert_zeroed_last(log, code):
+    last = {k: v[-1] for k, v in log.log.items()}
+    np.testing.assert_array_equal(last["currents_cmd_A"], 0.0)
+    assert last["status"] == int(code)
+    assert int(code) in log.events["code"].tolist()
+
+
+def test_a_full_run_tracks_the_path_and_ends_with_zero(tmp_path):
+    result, log, driver, plant = _run(tmp_path)
+    assert result.code == Status.END_OF_PATH and result.zeroed
+    assert result.tip_rms_true_mm < 0.05
+    _assert_zeroed_last(log, Status.END_OF_PATH)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+    n = result.ticks
+    assert len(log) == n + 1
+    np.testing.assert_allclose(np.diff(log.log["t_s"][:-1]), 1 / 30, rtol=1e-9)
+    err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
+    assert np.sqrt(np.mean(err**2)) == pytest.approx(result.tip_rms_true_mm, rel=1e-6)
+    assert log.log["stage_ms"].shape == (n + 1, len(STAGES))
+    np.testing.assert_allclose(log.log["currents_read_A"][:-1], log.log["currents_cmd_A"][:-1])
+    assert log.attrs["rig"] == "default" and "waypoints_mm" in log.attrs["path_yaml"]
+    assert '"gain_per_s": 2.0' in log.attrs["gains"] and log.attrs["rate_hz"] == 30.0
+    assert log.event_reasons[0].startswith("servo started") and "path done" in log.event_reasons[-1]
+    summary = tracking_summary(log)
+    assert summary.ticks == n and summary.stop == "end_of_path"
+    assert summary.rms_true_mm == pytest.approx(result.tip_rms_true_mm, rel=1e-9)
+    assert summary.localization_rms_mm == 0.0 and summary.detected_fraction == 1.0
+    timing = timing_summary(log)
+    assert set(timing.p50_ms) == {*STAGES, "total"} and timing.ticks == n
+    assert timing.period_ms == pytest.approx(1000 / 30)
+    assert timing.p50_ms["total"] <= timing.p95_ms["total"] <= timing.max_ms["total"]
+
+
+class _StaleAfter(GroundTruthSensor):
+    def measure(self, frame, t_s):
+        return missing("blood over the needle") if t_s > 1.0 else super().measure(frame, t_s)
+
+
+def test_stale_localization_zeroes(tmp_path):
+    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter())
+    assert result.code == Status.STALE_LOCALIZATION
+    assert 1.5 < result.t_s <= 1.6
+    _assert_zeroed_last(log, Status.STALE_LOCALIZATION)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+    coasting = log.log["status"] == int(Status.COASTING)
+    assert coasting.sum() == 15  # ticks between 1.0 s and the 0.5 s timeout
+    assert any("localization lost: blood" in r for r in log.event_reasons)
+
+
+def test_leaving_the_workspace_zeroes(tmp_path):
+    path = SuturePath(np.array([[7.0, 0.0], [20.0, 0.0]]), 2.0)
+    safety = SafetyConfig(workspace_margin_mm=25.0)  # workspace radius 17.5 mm
+    result, log, driver, _ = _run(tmp_path, path=path, safety=safety)
+    assert result.code == Status.OUTSIDE_WORKSPACE and "needle tip" in result.reason
+    assert result.t_s == pytest.approx((17.5 - 7.0) / 2.0, abs=0.1)
+    _assert_zeroed_last(log, Status.OUTSIDE_WORKSPACE)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
+class _Flipped(GroundTruthSensor):
+    """A localizer that swaps tip and tail: the plant looks like -g."""
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        return Measurement(m.center_mm, m.theta + np.pi, True)
+
+
+def test_a_polarity_swap_runs_away_and_is_stopped(tmp_path):
+    path = SuturePath(np.array([[0.0, 0.0], [10.0, 0.0]]), 1.0)
+    result, log, driver, _ = _run(tmp_path, path=path, sensor=_Flipped(), safety=SafetyConfig(max_tracking_error_mm=3.0))
+    assert result.code in (Status.TRACKING_LOST, Status.OUTSIDE_WORKSPACE)
+    _assert_zeroed_last(log, result.code)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
+class _HangsOnce(SimDriver):
+    simulated = False  # plays a real amplifier: judged by the wall clock
+
+    def __init__(self, at_call=20, hang_s=0.6):
+        super().__init__()
+        self.calls, self.at_call, self.hang_s = 0, at_call, hang_s
+
+    def set_currents(self, currents_A):
+        self.calls += 1
+        if self.calls == self.at_call:
+            time.sleep(self.hang_s)
+        super().set_currents(currents_A)
+
+
+def test_a_hanging_driver_stops_and_the_zero_still_arrives(tmp_path):
+    result, log, driver, _ = _run(tmp_path, driver_cls=_HangsOnce, safety=SafetyConfig(driver_timeout_s=0.1, zero_timeout_s=2.0))
+    assert result.code == Status.DRIVER_ERROR and "did not answer within 0.1 s" in result.reason
+    assert result.zeroed
+    _assert_zeroed_last(log, Status.DRIVER_ERROR)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+    np.testing.assert_array_equal(driver.history[-1], 0.0)
+
+
+class _Disconnects(SimDriver):
+    def __init__(self, after=15):
+        super().__init__()
+        self.calls, self.after, self.attempts = 0, after, []
+
+    def set_currents(self, currents_A):
+        self.calls += 1
+        self.attempts.append(np.asarray(currents_A).copy())
+        if self.calls > self.after:
+            raise DeviceError("serial port /dev/ttyUSB0: cable pulled")
+        super().set_currents(currents_A)
+
+
+def test_a_disconnected_driver_stops_and_reports_the_unconfirmed_zero(tmp_path):
+    result, log, driver, _ = _run(tmp_path, driver_cls=_Disconnects)
+    assert result.code == Status.DRIVER_ERROR and "cable pulled" in result.reason
+    assert not result.zeroed
+    _assert_zeroed_last(log, Status.DRIVER_ERROR)
+    np.testing.assert_array_equal(driver.attempts[-1], 0.0)  # the zero was tried last
+    assert int(Status.ZEROING_FAILED) in log.events["code"].tolist()
+    assert np.all(np.isnan(log.log["currents_read_A"][-1]))
+
+
+class _Lies(SimDriver):
+    def __init__(self, after_reads=20):
+        super().__init__()
+        self.reads, self.after = 0, after_reads
+
+    def read_currents(self):
+        self.reads += 1
+        out = super().read_currents()
+        return out + 1.0 if self.reads > self.after and np.any(self.applied_A) else out
+
+
+def test_a_lying_readback_stops(tmp_path):
+    result, log, driver, _ = _run(tmp_path, driver_cls=_Lies)
+    assert result.code == Status.READBACK_MISMATCH and "3 ticks in a row" in result.reason
+    _assert_zeroed_last(log, Status.READBACK_MISMATCH)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
+class _NotZeroAtStart(SimDriver):
+    def read_currents(self):
+        return super().read_currents() + 0.5
+
+
+def test_startup_check_refuses_a_driver_not_reading_zero(tmp_path):
+    result, log, driver, _ = _run(tmp_path, driver_cls=_NotZeroAtStart)
+    assert result.code == Status.STARTUP_CHECK_FAILED and result.ticks == 0
+    _assert_zeroed_last(log, Status.STARTUP_CHECK_FAILED)
+    assert len(log) == 1
+
+
+class _Raises(GroundTruthSensor):
+    def __init__(self, error, at_s=0.5):
+        super().__init__()
+        self.error, self.at_s = error, at_s
+
+    def measure(self, frame, t_s):
+        if t_s >= self.at_s:
+            raise self.error
+        return super().measure(frame, t_s)
+
+
+def test_an_exception_zeroes_then_propagates(tmp_path):
+    with pytest.raises(RuntimeError, match="network exploded"):
+        _run(tmp_path, sensor=_Raises(RuntimeError("network exploded")))
+    log = read_servo_log(tmp_path / "servo.h5")
+    _assert_zeroed_last(log, Status.EXCEPTION)
+    assert "RuntimeError during localize: network exploded" in log.event_reasons[-1]
+
+
+def test_ctrl_c_zeroes_then_propagates(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        _run(tmp_path, sensor=_Raises(KeyboardInterrupt()))
+    log = read_servo_log(tmp_path / "servo.h5")
+    _assert_zeroed_last(log, Status.INTERRUPTED)
+    assert "interrupted (Ctrl-C)" in log.event_reasons[-1]
+
+
+class _StillSource:
+    """A camera looking at a needle that does not move (no plant): frames without truth."""
+
+    name = "still"
+
+    def __init__(self):
+        self.index = 0
+
+    def read(self, t_s):
+        self.index += 1
+        return type("F", (), {"index": self.index, "time_s": t_s, "image": None})()
+
+    def close(self):
+        pass
+
+
+class _FixedSensor:
+    name = "fixed"
+
+    def measure(self, frame, t_s):
+        return Measurement(np.array([-4.0 - 11.75, -1.0]), 0.0, True)
+
+
+def test_serial_driver_in_the_loop_over_a_pty(tmp_path):
+    emulator, port = open_pty_emulator()
+    try:
+        result = run_servo(
+            PATH, RIG, source=_StillSource(), sensor=_FixedSensor(), controller=TipController(RIG),
+            driver=SerialDriver(port, timeout_s=0.5), log_path=tmp_path / "servo.h5",
+            loop=LoopConfig(max_seconds=0.5),
+        )
+    finally:
+        time.sleep(0.05)
+        emulator.stop()
+    assert result.code == Status.TIME_LIMIT and result.zeroed
+    log = read_servo_log(tmp_path / "servo.h5")
+    assert np.any(log.log["currents_cmd_A"][:-1] != 0)
+    np.testing.assert_allclose(log.log["currents_read_A"][:-1], log.log["currents_cmd_A"][:-1], atol=1e-4)
+    assert emulator.log[:4] == ["PING", "GET", "WDOG 500", "EN 1"]
+    assert emulator.log[-3:] == ["SET 0.0000 0.0000 0.0000 0.0000", "GET", "EN 0"]
+    assert not emulator.enabled
+    np.testing.assert_array_equal(emulator.outputs_A, 0.0)
+    assert np.all(np.isnan(log.log["tip_true_mm"]))
+
+
+def test_a_killed_run_leaves_a_readable_log(tmp_path):
+    script = textwrap.dedent(f"""
+        from dataclasses import replace
+        import numpy as np
+        from magsuture.control.controller import TipController
+        from magsuture.formats.path import SuturePath
+        from magsuture.rig import Rig
+        from magsuture.servo.loop import LoopConfig, run_servo
+        from magsuture.servo.sensors import GroundTruthSensor
+        from magsuture.servo.simcam import simulated_rig
+        from magsuture.sim.plant import PlantConfig
+        rig = Rig()
+        path = SuturePath(np.array([[-4.0, 0.0], [4.0, 0.0]]), 0.2)
+        cam, drv, _ = simulated_rig(path, rig, plant_config=replace(PlantConfig.ideal(), substep_s=1 / 60), rng=np.random.default_rng(0))
+        run_servo(path, rig, source=cam, sensor=GroundTruthSensor(), controller=TipController(rig), driver=drv,
+                  log_path={str(tmp_path / "servo.h5")!r}, loop=LoopConfig(realtime=True))
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 30.0
+        rows = 0
+        while time.monotonic() < deadline and rows < 40:
+            time.sleep(0.3)
+            if (tmp_path / "servo.h5").exists():
+                try:
+                    rows = len(read_servo_log(tmp_path / "servo.h5"))
+                except Exception:  # noqa: BLE001 - the file may be mid-creation
+                    rows = 0
+        assert rows >= 40, "the run never flushed rows"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    log = read_servo_log(tmp_path / "servo.h5")
+    assert len(log) >= rows
+    assert np.all(np.diff(log.log["t_s"]) > 0)
+    assert np.all(np.isfinite(log.log["tip_true_mm"]))
+    assert log.event_reasons[0].startswith("servo started")

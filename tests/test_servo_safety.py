@@ -1,0 +1,108 @@
+"""The safety supervisor's verdicts, one check at a time."""
+
+import math
+
+import numpy as np
+import pytest
+
+from magsuture.errors import ConfigError
+from magsuture.rig import Rig
+from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status
+from magsuture.servo.sensors import Measurement, missing
+
+RIG = Rig()
+
+
+def _m(x, y, theta):
+    return Measurement(np.array([x, y], float), float(theta), True)
+
+
+def test_a_measurement_near_the_prediction_is_trusted():
+    s = SafetySupervisor(RIG)
+    v = s.assess(_m(1.0, 2.0, 0.5), 0.0, None)
+    assert v.status == Status.OK and v.stop is None
+    v = s.assess(_m(1.5, 2.0, 0.6), 0.1, (np.array([1.0, 2.0]), 0.5))
+    assert v.status == Status.OK
+    np.testing.assert_allclose(v.center_mm, [1.5, 2.0])
+
+
+@pytest.mark.parametrize("jump", [(2.5, 0.0, 0.0), (0.0, 0.0, math.radians(25)), (0.0, 0.0, math.pi)])
+def test_implausible_jumps_and_flips_are_rejected_and_coasted(jump):
+    s = SafetySupervisor(RIG)
+    s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    predicted = (np.array([0.1, 0.0]), 0.3)
+    v = s.assess(_m(0.1 + jump[0], jump[1], 0.3 + jump[2]), 0.033, predicted)
+    assert v.status == Status.REJECTED_JUMP and v.stop is None
+    np.testing.assert_allclose(v.center_mm, predicted[0])  # control continues on the prediction
+    assert v.theta == pytest.approx(0.3)
+    assert v.events[0][0] == Status.LOCALIZATION_LOST and "jumped" in v.events[0][1]
+
+
+def test_stale_localization_stops_after_the_timeout():
+    s = SafetySupervisor(RIG, SafetyConfig(stale_timeout_s=0.5))
+    s.assess(_m(0.0, 0.0, 0.0), 0.0, None)
+    pred = (np.zeros(2), 0.0)
+    for t in (0.1, 0.3, 0.5):
+        v = s.assess(missing("no needle"), t, pred)
+        assert v.status == Status.COASTING and v.stop is None
+    v = s.assess(missing("no needle"), 0.55, pred)
+    assert v.stop.code == Status.STALE_LOCALIZATION
+    assert "0.55 s (timeout 0.5 s); last: no needle" in v.stop.reason
+
+
+def test_no_localization_from_the_start_also_goes_stale():
+    s = SafetySupervisor(RIG, SafetyConfig(stale_timeout_s=0.2))
+    assert s.assess(missing("warming up"), 0.0, None).center_mm is None
+    v = s.assess(missing("warming up"), 0.3, None)
+    assert v.stop.code == Status.STALE_LOCALIZATION and "since the start" in v.stop.reason
+
+
+def test_regaining_localization_is_an_event():
+    s = SafetySupervisor(RIG)
+    s.assess(_m(0.0, 0.0, 0.0), 0.0, None)
+    s.assess(missing("blood"), 0.1, (np.zeros(2), 0.0))
+    v = s.assess(_m(0.0, 0.0, 0.0), 0.2, (np.zeros(2), 0.0))
+    assert [code for code, _ in v.events] == [Status.LOCALIZATION_REGAINED]
+
+
+def test_pose_outside_the_workspace_stops_naming_the_end():
+    s = SafetySupervisor(RIG)  # rig margin 2 mm: workspace radius 40.5 mm
+    v = s.assess(_m(-30.0, 0.0, 0.0), 0.0, None)  # tail at -41.75
+    assert v.stop.code == Status.OUTSIDE_WORKSPACE
+    assert "needle tail at (-41.8, 0.0) mm is 41.8 mm from the dish centre; the workspace ends at 40.5 mm" in v.stop.reason
+    assert SafetySupervisor(RIG).assess(_m(-28.0, 0.0, 0.0), 0.0, None).stop is None
+
+
+def test_readback_mismatch_needs_consecutive_bad_ticks():
+    s = SafetySupervisor(RIG, SafetyConfig(readback_bad_ticks=3, readback_tolerance_A=0.3))
+    cmd = np.array([2.0, 0.0, -1.0, 0.0])
+    assert s.check_readback(cmd, cmd + 0.2) is None
+    assert s.check_readback(cmd, cmd + [0, 0, 0.5, 0]) is None
+    assert s.check_readback(cmd, cmd + [0, 0, 0.5, 0]) is None
+    stop = s.check_readback(cmd, cmd + [0, 0, 0.5, 0])
+    assert stop.code == Status.READBACK_MISMATCH and "coil 3 reads -0.500 A for a command of -1.000 A" in stop.reason
+    assert s.check_readback(cmd, None) is None  # a driver without read-back
+
+
+def test_startup_requires_zero_readback():
+    s = SafetySupervisor(RIG)
+    assert s.check_startup_readback(np.zeros(4)) is None
+    stop = s.check_startup_readback(np.array([0.0, 0.4, 0.0, 0.0]))
+    assert stop.code == Status.STARTUP_CHECK_FAILED and "expected zero" in stop.reason
+
+
+def test_tracking_and_command_checks():
+    s = SafetySupervisor(RIG, SafetyConfig(max_tracking_error_mm=5.0))
+    assert s.check_tracking(4.9) is None
+    assert s.check_tracking(5.1).code == Status.TRACKING_LOST
+    assert s.check_command(np.array([np.nan, 0, 0, 0])).code == Status.INVALID_COMMAND
+    assert s.check_command(np.array([10.5, 0, 0, 0])).code == Status.INVALID_COMMAND
+    assert s.check_command(np.array([10.0, -10.0, 0, 0])) is None
+
+
+def test_codes_and_config():
+    assert all(code >= 100 for code in Status if code.is_stop)
+    assert STATUS_NAMES[104] == "stale_localization"
+    assert not Status.END_OF_PATH.is_fault and Status.DRIVER_ERROR.is_fault
+    with pytest.raises(ConfigError, match="stale_timeout_s"):
+        SafetyConfig(stale_timeout_s=0)
