@@ -25,6 +25,7 @@ from magsuture.errors import FormatError, InputError
 __all__ = [
     "STAMP_KEYS",
     "command_line",
+    "fit_utf8",
     "stamp",
     "check_stamp",
     "atomic_path",
@@ -36,6 +37,14 @@ __all__ = [
 ]
 
 STAMP_KEYS = ("msx_format", "msx_version", "msx_software_version", "msx_command")
+
+
+def fit_utf8(text: str, max_bytes: int) -> bytes:
+    """``text`` as UTF-8 cut to at most ``max_bytes`` bytes without splitting a character."""
+    raw = str(text).encode("utf-8")
+    if len(raw) <= max_bytes:
+        return raw
+    return raw[:max_bytes].decode("utf-8", errors="ignore").encode("utf-8")
 
 
 def command_line() -> str:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from magsuture.errors import FormatError
+from magsuture.formats.common import fit_utf8
 from magsuture.formats.h5common import Field, StreamWriter, Table, open_h5, read_attrs, read_checked, read_table
 
 __all__ = ["KIND", "VERSION", "sample_table", "VIDEOS_TABLE", "DatasetWriter", "DatasetReader"]
@@ -72,7 +73,7 @@ class DatasetWriter(StreamWriter):
     def add_video(self, name: str, label_file: str, category: str) -> int:
         """Register a video; returns its ``video_index``."""
         index = self.rows("videos")
-        self.append("videos", {"name": name.encode()[:256], "label_file": label_file.encode()[:512], "category": category.encode()})
+        self.append("videos", {"name": fit_utf8(name, 256), "label_file": fit_utf8(label_file, 512), "category": category.encode()})
         return index
 
     def add_sample(self, *, image: np.ndarray, mask: np.ndarray, bits: np.ndarray, theta: float, present: bool, video_index: int, frame: int, category: str) -> None:

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from magsuture.formats.common import fit_utf8
 from magsuture.formats.h5common import Field, StreamWriter, Table, open_h5, read_attrs, read_checked, read_table
 
 __all__ = ["KIND", "VERSION", "log_table", "EVENTS_TABLE", "ServoLogWriter", "ServoLog", "read_servo_log"]
@@ -29,8 +30,8 @@ KIND = "servo_log"
 VERSION = 1
 
 
-def log_table(n_stages: int) -> Table:
-    """The ``/log`` table with ``n_stages`` latency columns."""
+def log_table(n_stages: int, n_coils: int = 4) -> Table:
+    """The ``/log`` table with ``n_stages`` latency columns and ``n_coils`` current columns."""
     return Table(
         "log",
         (
@@ -42,8 +43,8 @@ def log_table(n_stages: int) -> Table:
             Field("center_measured_mm", "f8", (2,), "mm", "localized centre"),
             Field("theta_measured", "f8", (), "rad", "localized heading"),
             Field("theta_true", "f8", (), "rad", "true heading (simulation only)"),
-            Field("currents_cmd_A", "f8", (4,), "A", "commanded coil currents"),
-            Field("currents_read_A", "f8", (4,), "A", "currents read back from the driver (NaN if none)"),
+            Field("currents_cmd_A", "f8", (n_coils,), "A", "commanded coil currents"),
+            Field("currents_read_A", "f8", (n_coils,), "A", "currents read back from the driver (NaN if none)"),
             Field("status", "i2", (), "", "tick status, see status_names"),
             Field("deadline_missed", "?", (), "", "the tick overran its period"),
             Field("stage_ms", "f4", (n_stages,), "ms", "per-stage latency, see stage_names"),
@@ -72,17 +73,19 @@ class ServoLogWriter(StreamWriter):
         stage_names: Sequence[str],
         status_names: Mapping[int, str],
         attrs: Mapping[str, Any] | None = None,
+        n_coils: int = 4,
     ) -> None:
         extra = dict(attrs or {})
+        extra["n_coils"] = int(n_coils)
         extra["stage_names"] = list(stage_names) if stage_names else ["total"]
         extra["status_names"] = json.dumps({int(k): v for k, v in status_names.items()})
-        super().__init__(path, KIND, VERSION, [log_table(len(extra["stage_names"])), EVENTS_TABLE], attrs=extra)
+        super().__init__(path, KIND, VERSION, [log_table(len(extra["stage_names"]), int(n_coils)), EVENTS_TABLE], attrs=extra)
 
     def tick(self, **row: Any) -> None:
         self.append("log", row)
 
     def event(self, *, t_s: float, tick: int, code: int, reason: str) -> None:
-        self.append("events", {"t_s": t_s, "tick": tick, "code": code, "reason": reason.encode()[:200]})
+        self.append("events", {"t_s": t_s, "tick": tick, "code": code, "reason": fit_utf8(reason, 200)})
         # A safety stop must reach the disk now, not within a second.
         self.flush()
 
@@ -108,9 +111,10 @@ def read_servo_log(path: os.PathLike | str) -> ServoLog:
     with open_h5(path, KIND) as f:
         read_checked(f, path, KIND, (VERSION,))
         attrs = read_attrs(f)
-        stages = attrs.get("stage_names") or []
+        stages = attrs.get("stage_names") or ["total"]
         if isinstance(stages, str):
             stages = [stages]
-        log = read_table(f, path, log_table(len(stages)))
+        n_coils = int(attrs.get("n_coils", 4))
+        log = read_table(f, path, log_table(len(stages), n_coils))
         events = read_table(f, path, EVENTS_TABLE)
     return ServoLog(log=log, events=events, attrs=attrs)

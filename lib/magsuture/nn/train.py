@@ -45,6 +45,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 CONFIG_KIND = "train_config"
+_RUN_RECORD_KEYS = ("dataset", "net", "train_videos")
 CHECKPOINT = "checkpoint.pt"
 
 
@@ -159,6 +160,8 @@ def read_train_config(path: os.PathLike | str) -> dict[str, Any]:
         raise ConfigError(f"{path}: expected a mapping of training options")
     if "msx_format" in data:
         _, data = read_yaml(path, CONFIG_KIND, (1,))
+    # A run's saved config also records what it ran on; those keys describe, they do not configure.
+    data = {k: v for k, v in data.items() if k not in _RUN_RECORD_KEYS}
     allowed = {f.name for f in dataclasses.fields(TrainConfig)}
     reject_unknown_keys(path, data, allowed)
     return data
@@ -456,7 +459,7 @@ def train_model(
                     images_seen += len(idx)
                     t_train += time.perf_counter() - t0
                     if progress:
-                        progress(1, info=f"epoch {epoch + 1}/{config.epochs} loss {terms.total.item():.3f} (dice {terms.dice.item():.3f}, bce {terms.bce.item():.3f})")
+                        progress(1, info=f"epoch {epoch + 1}/{config.epochs} loss {terms.total.item():.3f} (dice {terms.dice.item():.3f}, bce {terms.bits.item():.3f})")
                     if time.monotonic() - last_ckpt > config.checkpoint_every_s:
                         save_checkpoint()
                         last_ckpt = time.monotonic()

@@ -249,7 +249,7 @@ def run_servo(
         "environment": "none",
     }
     all_attrs.update(dict(attrs or {}))
-    writer = ServoLogWriter(log_path, stage_names=STAGES, status_names=STATUS_NAMES, attrs=all_attrs)
+    writer = ServoLogWriter(log_path, stage_names=STAGES, status_names=STATUS_NAMES, attrs=all_attrs, n_coils=rig.n_coils)
     clock = _Clock(loop.period_s, loop.realtime)
 
     zeros = np.zeros(n)
