@@ -12,7 +12,11 @@ OUT ?= out
 # Keep numpy's BLAS from spinning beside torch's threads (DESIGN.md, speed facts).
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: help venv test test-all demo clean bench
+DATA ?= data
+MODEL ?= models/msx-fast-sim
+TRAIN_SIZE ?= 256
+
+.PHONY: help venv test test-all demo clean bench data masks model eval
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -35,8 +39,25 @@ test-all: $(STAMP) ## Run every test, slow ones included
 demo: $(STAMP) ## Run the main job end to end on the shipped defaults
 	bash scripts/demo.sh $(OUT)/demo
 
-bench: $(STAMP) ## Measure speed and memory; results go to BENCHMARKS.md by hand
-	$(BIN)/python benchmarks/run.py --out $(OUT)/bench
+data: $(DATA)/sim-train/manifest.yaml ## Render the training videos of datasets/sim-train.yaml (resumable)
+$(DATA)/sim-train/manifest.yaml: datasets/sim-train.yaml | $(STAMP)
+	$(MSX) simulate dataset --recipe $< --out $(DATA)/sim-train
+
+masks: $(DATA)/sim-train-$(TRAIN_SIZE).h5 ## Build the training set (dataset.h5) from the rendered labels
+$(DATA)/sim-train-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml
+	$(MSX) build-masks $(DATA)/sim-train/*.labels.h5 --out $@ --size $(TRAIN_SIZE) --fps 0 --preview 8
+
+model: $(MODEL)/model.yaml ## Train the shipped default model (fold 0 of 5 held out; seeds fixed)
+$(MODEL)/model.yaml: $(DATA)/sim-train-$(TRAIN_SIZE).h5
+	OPENBLAS_NUM_THREADS=1 $(MSX) train $< --out $(MODEL) --preset fast --folds 5 --fold 0 --epochs 7 --lr 3e-4 --seed 0 --name $(notdir $(MODEL))
+
+eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml) and score them the paper's way
+	$(MSX) simulate dataset --recipe datasets/sim-eval.yaml --out $(DATA)/sim-eval
+	$(MSX) localize-video $(DATA)/sim-eval/*.mp4 --model $(MODEL) --out-dir $(OUT)/eval/poses
+	$(MSX) eval $(OUT)/eval/poses/*.poses.h5 --labels $(DATA)/sim-eval/*.labels.h5 --out $(OUT)/eval/report
+
+bench: $(STAMP) ## Measure speed and memory (see BENCHMARKS.md for the recorded results)
+	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run.py --model $(MODEL) --out $(OUT)/bench
 
 clean: ## Remove generated outputs (not the venv)
 	rm -rf $(OUT)

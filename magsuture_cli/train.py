@@ -64,7 +64,7 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
     config = TrainConfig.from_dict(values, source=config_file or "options")
     import torch
 
-    device = "cuda" if (config.device == "auto" and torch.cuda.is_available()) else config.device
+    device = ("cuda" if torch.cuda.is_available() else "cpu") if config.device == "auto" else config.device
     click.echo(f"training {config.preset} on {device} ({torch.get_num_threads() if not config.threads else config.threads} threads)", err=True)
     reproduce = "msx " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with progress_bar("train", None, unit="step") as advance:
