@@ -1,0 +1,122 @@
+"""build-masks: masks from labels match the rendered needle; bad inputs are refused by name."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from magsuture.build_dataset import BuildConfig, build_dataset, frame_stride
+from magsuture.errors import InputError
+from magsuture.formats.dataset import DatasetReader
+from magsuture.formats.labels import read_labels, write_labels
+from magsuture.localize.preprocess import NetGeometry
+from magsuture.masks import label_bits, needle_mask
+from magsuture.sim.render import SceneRenderer
+from magsuture.sim.scene import sample_scene
+from magsuture.sim.video import simulate_video
+from magsuture_cli.main import main
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    d = tmp_path_factory.mktemp("clip")
+    sim = simulate_video(d / "c.mp4", category="C", seconds=0.8, seed=11, fps=10, image_size=(320, 256))
+    return sim
+
+
+def _iou(a, b):
+    a, b = a.astype(bool), b.astype(bool)
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+def test_mask_from_labels_coincides_with_rendered_needle():
+    """The label's rectangle (minus tissue) against the renderer's own visible needle pixels.
+
+    The remaining difference is the bevelled tip the rectangle ignores and pixel
+    rounding at the needle's ~9 px width, as in the paper's rectangle masks.
+    """
+    ious = []
+    for seed, category in ((1, "A"), (2, "C"), (3, "D")):
+        rng = np.random.default_rng(seed)
+        scene = sample_scene(category, rng)
+        renderer = SceneRenderer(scene, rng)
+        geometry = NetGeometry(scene.dish, 1280, (0, 0), 1280)  # identity: net pixels = frame pixels
+        for center, theta in (((3.0, -2.0), 0.4), ((-8.0, 5.0), 2.2)):
+            frame = renderer.render(center, theta)
+            mask = needle_mask(geometry, np.asarray(center), theta, scene.tissue_polygons_px())
+            visible = frame.visible_mask[: geometry.input_size, : geometry.input_size]
+            if visible.sum() < 200:
+                continue  # hidden under tissue: nothing to compare
+            ious.append(_iou(mask[:1024], visible[:1024]))
+    assert len(ious) >= 4
+    print("IoU label mask vs rendered needle:", np.round(ious, 3))
+    assert min(ious) > 0.8
+
+
+def test_bits_follow_the_heading():
+    np.testing.assert_array_equal(label_bits(np.radians(30), True, False), [1, 0, 1, 0])
+    np.testing.assert_array_equal(label_bits(np.radians(-150), False, True), [0, 1, 0, 1])
+    np.testing.assert_array_equal(label_bits(np.nan, True, True, present=False), [0, 0, 0, 0])
+
+
+def test_build_writes_every_labelled_frame(tmp_path, clip):
+    summary = build_dataset([clip.labels], tmp_path / "d.h5", BuildConfig(size=64, fps=None))
+    assert summary.samples == clip.n_frames and summary.per_category == {"C": clip.n_frames}
+    with DatasetReader(tmp_path / "d.h5") as r:
+        assert len(r) == clip.n_frames and r.size == 64
+        s = r.sample(3)
+        assert s["image"].shape == (64, 64, 3) and s["mask"].any()
+        assert r.videos == ["c.mp4"]
+
+
+def test_frame_stride_keeps_about_target_fps():
+    assert frame_stride(60, 4) == 15
+    assert frame_stride(10, 4) == 2
+    assert frame_stride(4, 10) == 1
+    assert frame_stride(60, None) == 1
+
+
+def test_bad_inputs_are_refused(tmp_path, clip):
+    labels = read_labels(clip.labels)
+    # Missing video.
+    moved = labels.copy()
+    moved.video = "gone.mp4"
+    write_labels(tmp_path / "gone.labels.h5", moved)
+    with pytest.raises(InputError, match="gone.mp4"):
+        build_dataset([tmp_path / "gone.labels.h5"], tmp_path / "x.h5", BuildConfig(size=64))
+    assert not (tmp_path / "x.h5").exists()
+    # Unknown category.
+    nocat = labels.copy()
+    nocat.category = ""
+    nocat.video = str(clip.video)
+    write_labels(tmp_path / "nocat.labels.h5", nocat)
+    with pytest.raises(InputError, match="category"):
+        build_dataset([tmp_path / "nocat.labels.h5"], tmp_path / "x.h5", BuildConfig(size=64))
+    # A pose outside the dish names the file and the frame.
+    outside = labels.copy()
+    outside.video = str(clip.video)
+    outside.center_px[2] = outside.dish.mm_to_px(np.array([60.0, 0.0]))
+    write_labels(tmp_path / "out.labels.h5", outside)
+    with pytest.raises(InputError, match=r"frame 2.*outside the dish"):
+        build_dataset([tmp_path / "out.labels.h5"], tmp_path / "x.h5", BuildConfig(size=64, fps=None))
+    assert not (tmp_path / "x.h5").exists()
+    # --skip-bad keeps going and counts.
+    summary = build_dataset([tmp_path / "out.labels.h5", tmp_path / "gone.labels.h5"], tmp_path / "ok.h5", BuildConfig(size=64, fps=None, skip_bad=True))
+    assert summary.samples == clip.n_frames - 1 and len(summary.skipped) == 2
+    # A frame count that does not match the video.
+    longer = labels.copy()
+    longer.video = str(clip.video)
+    longer.n_frames = labels.n_frames + 5
+    for name in ("present", "center_px", "theta", "tip_px", "tail_px", "tip_visible", "tail_visible", "keyframe", "origin"):
+        arr = getattr(labels, name)
+        setattr(longer, name, np.concatenate([arr, arr[-5:]]))
+    write_labels(tmp_path / "long.labels.h5", longer)
+    with pytest.raises(InputError, match="decodes"):
+        build_dataset([tmp_path / "long.labels.h5"], tmp_path / "x.h5", BuildConfig(size=64, fps=None))
+
+
+def test_cli_preview_and_size_check(tmp_path, clip, capsys):
+    assert main(["build-masks", str(clip.labels), "--out", str(tmp_path / "d.h5"), "--size", "64", "--fps", "0", "--preview", "3"]) == 0
+    assert len(list((tmp_path / "d_preview").glob("*.png"))) == 3
+    assert main(["build-masks", str(clip.labels), "--out", str(tmp_path / "e.h5"), "--size", "100"]) == 1
+    assert "nearest valid is 96" in capsys.readouterr().err
