@@ -33,13 +33,14 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--latency-ms", type=float, default=0.0, help="Ground-truth localizer: age of each pose, ms.")
 @click.option("--dropout", type=float, default=0.0, help="Ground-truth localizer: probability of a frame without a pose.")
 @click.option("--gain", "gain_per_s", type=float, default=2.0, help="Tip-tracking gain k, 1/s.")
-@click.option("--feedback-limit", "feedback_limit_mm_s", type=float, default=2.0, help="Saturation of the feedback term k e, mm/s.")
-@click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=5.0, help="Cap on the commanded tip speed, mm/s.")
+@click.option("--integral-gain", "integral_gain_per_s2", type=float, default=1.0, help="Integral gain k_i against friction's steady lag, 1/s^2 (0 with --gain 1: the paper's law).")
+@click.option("--feedback-limit", "feedback_limit_mm_s", type=float, default=4.0, help="Saturation of the feedback term k e + k_i z, mm/s (above the friction's breakaway).")
+@click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=6.0, help="Cap on the commanded tip speed, mm/s.")
 @click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
 @click.option("--stale-timeout", "stale_timeout_s", type=float, default=0.5, help="Zero the coils after this long without a trusted localization, s.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
-            feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s) -> None:
+            integral_gain_per_s2, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     Every stop (end of path, Ctrl-C, stale localization, a pose outside the
@@ -77,7 +78,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     sensor = make_sensor(localizer, source, noise_mm, noise_deg, latency_ms / 1e3, dropout, rng, dish=dish, model=model,
                          backend=backend, threads=threads)
     controller = TipController(rig, ControllerConfig(
-        gain_per_s=gain_per_s, feedback_limit_mm_s=feedback_limit_mm_s, tip_speed_limit_mm_s=tip_speed_limit_mm_s, reverse=reverse,
+        gain_per_s=gain_per_s, integral_gain_per_s2=integral_gain_per_s2, feedback_limit_mm_s=feedback_limit_mm_s, tip_speed_limit_mm_s=tip_speed_limit_mm_s, reverse=reverse,
     ))
     environment = category if source == "sim" else "rig"
     attrs = {"rig_yaml": rig_file_text(rig_name), "environment": environment, "source": source, "driver": driver, "localizer": localizer,

@@ -191,3 +191,38 @@ def test_noise_passes_with_the_predicted_gain():
     # first-order discrete loop driven by white noise: sigma * sqrt(k dt / (2 - k dt)) per axis, tip = centre + ...
     predicted = 0.3 * np.sqrt(2.0 * (2 / 30) / (2 - 2 / 30))
     assert 0.5 * predicted < rms < 1.6 * predicted, (rms, predicted)
+
+
+def _track_with_friction(config: ControllerConfig, seconds: float = 40.0) -> float:
+    """RMS tip error (mm) over the second half of a 0.2 mm/s line on a plant with friction."""
+    path = SuturePath(np.array([[-4.0, 0.0], [6.0, 0.0]]), 0.2)
+    ref = Reference(path)
+    center, theta = start_pose(path, RIG.needle_length_m * 1e3)
+    plant_cfg = replace(PlantConfig.ideal(), friction=True)
+    plant = Plant(RIG, plant_cfg, rng=np.random.default_rng(0), centre_m=center * 1e-3, theta=theta)
+    ctl = TipController(RIG, config)
+    dt, errors = 1 / 30, []
+    for n in range(int(seconds * 30)):
+        s = plant.state
+        out = ctl.step(s.centre_m * 1e3, s.theta, ref(n * dt), dt)
+        s = plant.step(out.currents_A, dt)
+        errors.append(np.linalg.norm(s.tip_m * 1e3 - ref((n + 1) * dt).position_mm))
+    return float(np.sqrt(np.mean(np.square(errors[len(errors) // 2:]))))
+
+
+def test_integral_term_removes_the_friction_lag():
+    proportional = _track_with_friction(ControllerConfig(gain_per_s=2.0))
+    integral = _track_with_friction(ControllerConfig(gain_per_s=2.0, integral_gain_per_s2=1.0))
+    # P lags by about (kinetic friction as a speed) / k = 1.5 / 2 mm; the integral removes most of it.
+    assert 0.4 < proportional < 1.2
+    assert integral < 0.4 * proportional
+
+
+def test_integral_is_bounded_by_the_feedback_limit():
+    ctl = TipController(RIG, ControllerConfig(gain_per_s=2.0, integral_gain_per_s2=1.0, feedback_limit_mm_s=4.0))
+    far = _ref((30.0, 0.0))
+    for _ in range(300):  # a large error that saturates the proportional term must not wind up
+        ctl.step(np.array([0.0, 0.0]), 0.0, far, 1 / 30)
+    assert np.linalg.norm(ctl._integral) * 1.0 <= 4.0 + 1e-9
+    with pytest.raises(ConfigError):
+        ControllerConfig(integral_gain_per_s2=-1.0)

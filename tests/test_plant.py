@@ -241,7 +241,8 @@ def test_stiction_holds_below_breakaway_and_releases_above():
             # sliding: v = (F - F_kinetic) / c_t
             speed = np.linalg.norm(s.velocity_m_s)
             want = (1.2 * cfg.static_friction_N - cfg.kinetic_friction_N) / RIG.drag_translation_N_s_per_m
-            assert speed == pytest.approx(want, rel=0.02)
+            # (the force changes a little over the ~1 mm the needle slides in the step)
+            assert speed == pytest.approx(want, rel=0.05)
     # once sliding, a drive between kinetic and static keeps it moving; below kinetic it sticks
     plant = Plant(RIG, cfg, rng=np.random.default_rng(0), centre_m=c, theta=th)
     plant.step(_axial_currents(c, th, 1.2 * cfg.static_friction_N), 0.05)
@@ -293,10 +294,10 @@ def _track_slow_line(config: PlantConfig, speed=0.2e-3, seconds=12.0, rate=30.0,
 def test_slow_commands_stick_and_slip():
     base = dict(**DIPOLE_POINT, nonholonomic=True, limit_currents=False)
     rms_free, stuck_free = _track_slow_line(PlantConfig(**base, friction=False))
-    rms_fric, stuck_fric = _track_slow_line(PlantConfig(**base, friction=True))
+    rms_fric, stuck_fric = _track_slow_line(PlantConfig(**base, friction=True), seconds=40.0)
     assert rms_free < 2e-6 and stuck_free == 0.0
-    # friction costs ~1 mm with a 1/s gain and the needle spends a good part of the time stuck
-    assert 0.5e-3 < rms_fric < 3e-3
+    # friction costs the paper's ~3 mm with a 1/s gain and the needle spends a good part of the time stuck
+    assert 1.5e-3 < rms_fric < 5e-3
     assert 0.15 < stuck_fric < 0.8
 
 

@@ -3,12 +3,20 @@
 One control step, in this order::
 
     e      = r_des - r_tip                          tip error, r_tip = r + (l/2) h
-    u      = sat(k e, feedback_limit) + r_des_dot   desired tip velocity
+    u      = sat(k e + k_i z, feedback_limit) + r_des_dot   desired tip velocity (z = integral of e)
     u      = sat(u, tip_speed_limit)                speed cap
     [v; w] = T(th)^-1 u                             tip kinematics, T^-1 = [[c, s], [-(2/l) s, (2/l) c]]
     I      = g(r, th)^+ [v; w]                      damped minimum-norm currents (dipole model)
     I      = I * min(1, I_max / max|I_k|)           scale the whole vector: keeps the motion's direction
     I      = I_prev + a (I - I_prev)                slew limit, a = min(1, S dt / max|dI_k|)
+
+The integral term ``k_i z`` is not in the paper. Coulomb friction makes a
+proportional law lag a moving reference by ``(F_kinetic / c_t) / k`` (friction
+as a speed, over the gain), which is most of the paper's 2.6-3.7 mm on
+hardware; an integral of the tip error removes that steady lag. It is
+conditionally integrated (anti-windup): ``z`` stops growing while the
+feedback term is saturated, and ``|k_i z|`` is kept below the feedback limit.
+``integral_gain_per_s2 = 0`` gives the paper's law exactly.
 
 ``sat(x, c)`` shrinks a vector to length ``c`` without turning it, so a jump in
 the localization (a flipped heading moves the tip estimate by a needle length)
@@ -71,6 +79,9 @@ class ControllerConfig:
         Largest commanded tip speed ``|u|`` (feedforward plus feedback).
     reverse : {"allow", "turn"}
         What to do when the tip must move backwards (see the module docstring).
+    integral_gain_per_s2 : float
+        ``k_i`` of the integral term against friction's steady lag, 1/s^2
+        (0: the paper's proportional-plus-feedforward law).
     damping : float
         Largest damping ``lambda`` of the pseudo-inverse, (m/s)/A of tip speed.
     damping_threshold : float
@@ -82,9 +93,10 @@ class ControllerConfig:
     """
 
     gain_per_s: float = 2.0
-    feedback_limit_mm_s: float = 2.0
-    tip_speed_limit_mm_s: float = 5.0
+    feedback_limit_mm_s: float = 4.0
+    tip_speed_limit_mm_s: float = 6.0
     reverse: str = "allow"
+    integral_gain_per_s2: float = 0.0
     damping: float = 2.0e-5
     damping_threshold: float = 5.0e-5
     current_limit_A: float | None = None
@@ -101,6 +113,8 @@ class ControllerConfig:
             value = getattr(self, name)
             if value is not None and not (np.isfinite(value) and value > 0):
                 raise ConfigError(f"controller: {name} must be positive or None; got {value}")
+        if not (np.isfinite(self.integral_gain_per_s2) and self.integral_gain_per_s2 >= 0):
+            raise ConfigError(f"controller: integral_gain_per_s2 must be >= 0; got {self.integral_gain_per_s2}")
         if self.damping < 0 or self.damping_threshold < 0:
             raise ConfigError("controller: damping and damping_threshold must be non-negative")
 
@@ -208,6 +222,7 @@ class TipController:
         self.slew_limit_A_per_s = float(self.config.slew_limit_A_per_s or rig.slew_limit_A_per_s)
         self.half_length_mm = rig.needle_length_m / _MM / 2.0
         self._last = np.zeros(rig.n_coils)
+        self._integral = np.zeros(2)
 
     @property
     def last_currents_A(self) -> np.ndarray:
@@ -217,6 +232,7 @@ class TipController:
     def reset(self, currents_A: np.ndarray | None = None) -> None:
         """Forget the slew state; the next step ramps from ``currents_A`` (default zero)."""
         self._last = np.zeros(self.rig.n_coils) if currents_A is None else np.asarray(currents_A, dtype=float).copy()
+        self._integral = np.zeros(2)
 
     def tip_of(self, center_mm: np.ndarray, theta: float) -> np.ndarray:
         """``r_tip = r + (l/2) h`` in mm."""
@@ -274,7 +290,13 @@ class TipController:
         cfg = self.config
         tip = self.tip_of(center_mm, theta)
         error = np.asarray(reference.position_mm, dtype=float) - tip
-        feedback, fb_sat = saturate(cfg.gain_per_s * error, cfg.feedback_limit_mm_s)
+        ki = cfg.integral_gain_per_s2
+        if ki > 0:
+            # Conditional integration: no growth while the proportional term alone saturates.
+            if np.linalg.norm(cfg.gain_per_s * error) < cfg.feedback_limit_mm_s:
+                self._integral = self._integral + error * max(float(dt_s), 0.0)
+            self._integral, _ = saturate(self._integral, cfg.feedback_limit_mm_s / ki)
+        feedback, fb_sat = saturate(cfg.gain_per_s * error + ki * self._integral, cfg.feedback_limit_mm_s)
         u, capped = saturate(feedback + np.asarray(reference.velocity_mm_s, dtype=float), cfg.tip_speed_limit_mm_s)
         v, w, reversing = self.body_velocity(theta, u)
         raw = self.allocate(center_mm, theta, v, w)

@@ -16,12 +16,15 @@ less error than the paper's 2.6-3.7 mm is missing friction and model error):
   a stuck degree of freedom stays put while its driving force (torque) is at most
   the static level; a moving one feels the kinetic level against its motion and
   sticks again when the drive falls below it. The defaults are friction of a
-  ~50 mg needle (net of buoyancy) on the dish floor with ``mu_k ~ 0.1``:
-  kinetic 4.5e-5 N (the force that drives 1 mm/s through ``c_t``), static 1.5x
+  ~50 mg needle (net of buoyancy) on the dish floor with ``mu_k ~ 0.15`` (wet
+  steel on polystyrene; the coils' vertical pull adds to the load):
+  kinetic 6.7e-5 N (the force that drives 1.5 mm/s through ``c_t``), static 1.5x
   that; torques are the same forces times ``l/4`` (a rod pivoting about its
-  middle on a uniform load). One coil at 10 A (3.8e-4 N at the centre) still
-  drives 7-8 mm/s, but a 0.2 mm/s feed-forward alone is below breakaway: slow
-  commands stick and slip until the feedback term has grown.
+  middle on a uniform load). Calibrated so that the paper's proportional law
+  (k = 1/s) lags its 0.2 mm/s running suture by about 2 mm before localization
+  and model error add theirs. One coil at 10 A (3.8e-4 N at the centre) still drives ~7 mm/s, but a 0.2 mm/s
+  feed-forward alone is far below breakaway: slow commands stick and slip
+  until the feedback term has grown.
 * **Lateral motion**: a drag ``lateral_drag_ratio`` times the axial one (default 10)
   and lateral friction ``lateral_friction_ratio`` times the axial one, instead of
   the model's hard constraint. Why: the constraint is the paper's *assumption*
@@ -65,8 +68,8 @@ __all__ = ["FIELD_MODELS", "PlantConfig", "PlantState", "Plant", "magnet_sample_
 
 FIELD_MODELS = ("dipole", "finite")
 
-# Kinetic friction force whose drag-equivalent speed is 1 mm/s with the default c_t.
-_KINETIC_N = 4.5e-5
+# Kinetic friction force whose drag-equivalent speed is 1.5 mm/s with the default c_t.
+_KINETIC_N = 6.7e-5
 _QUARTER_NEEDLE_M = 0.0235 / 4.0
 
 
