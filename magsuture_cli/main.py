@@ -85,8 +85,20 @@ def _write_crash_log() -> str:
     return path
 
 
+def _terminate_as_interrupt(signum, frame) -> None:
+    # A service manager's or a scheduler's stop (SIGTERM) takes the same path as
+    # Ctrl-C: checkpoints are saved, streams closed, coils zeroed.
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``msx`` console script; returns (and exits with) the exit code."""
+    import signal
+
+    try:
+        signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+    except ValueError:  # not the main thread (e.g. called from a test runner thread)
+        pass
     try:
         cli.main(args=argv, prog_name="msx", standalone_mode=False)
         code = 0

@@ -317,3 +317,27 @@ def test_import_guard_catches_a_blocked_import(tmp_path):
     assert "msxguardprobe.nn" not in failed
     assert out["MISSING"] == "msxguardprobe.sub.needs_later (needs msxguardprobe.not_written_yet)"
     assert "needs_later" not in failed
+
+
+def test_sigterm_is_an_interruption_with_exit_130(tmp_path):
+    """A scheduler's stop takes the Ctrl-C path: exit 130, and a stream already written stays valid."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = (
+        "import time, magsuture_cli.main as m, click\n"
+        "@click.command('sleep')\n"
+        "def c():\n"
+        "    print('ready', flush=True); time.sleep(30)\n"
+        "import types; mod = types.ModuleType('sleepcmd'); mod.command = c\n"
+        "import sys; sys.modules['sleepcmd'] = mod; m.COMMANDS['sleep'] = ('sleepcmd', 'test')\n"
+        "sys.exit(m.main(['sleep']))\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "ready"
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=20)
+    assert p.returncode == 130
+    assert "interrupted" in err
