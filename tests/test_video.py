@@ -233,3 +233,23 @@ def test_image_source_refusals(tmp_path):
 def test_camera_that_does_not_exist():
     with pytest.raises(DeviceError, match="nonexistent"):
         open_source("camera:/dev/nonexistent-msx-camera")
+
+
+def test_prefetch_keeps_order_and_raises_where_the_source_failed():
+    from magsuture.video import prefetch
+
+    assert list(prefetch(iter(range(50)), depth=3)) == list(range(50))
+
+    def failing():
+        yield 1
+        yield 2
+        raise InputError("clip.mp4: truncated")
+
+    got = []
+    with pytest.raises(InputError, match="truncated"):
+        for x in prefetch(failing()):
+            got.append(x)
+    assert got == [1, 2]
+    gen = prefetch(iter(range(10_000)), depth=2)
+    assert next(gen) == 0
+    gen.close()  # stops the thread without draining the source

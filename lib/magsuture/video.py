@@ -29,6 +29,7 @@ __all__ = [
     "open_source",
     "VideoWriter",
     "IMAGE_SUFFIXES",
+    "prefetch",
 ]
 
 log = logging.getLogger(__name__)
@@ -229,6 +230,51 @@ class CameraSource(FrameSource):
 
     def close(self) -> None:
         self._cap.release()
+
+
+def prefetch(frames, depth: int = 4):
+    """Iterate ``frames`` with a thread decoding up to ``depth`` items ahead.
+
+    OpenCV releases the GIL while it decodes, so decoding the next frame overlaps
+    the work done on this one (the network, post-processing). Order is kept; an
+    exception in the decoder is raised here, at the item where it happened.
+    Closing the returned generator stops the thread.
+    """
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+    stop = threading.Event()
+    done = object()
+
+    def work() -> None:
+        try:
+            for item in frames:
+                while not stop.is_set():
+                    try:
+                        q.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if stop.is_set():
+                    return
+            q.put(done)
+        except BaseException as exc:  # handed to the consumer
+            q.put(exc)
+
+    thread = threading.Thread(target=work, name="msx-prefetch", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item = q.get()
+            if item is done:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=2.0)
 
 
 def open_source(spec: os.PathLike | str | int, **kw) -> FrameSource:

@@ -25,7 +25,7 @@ from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.overlay import debug_images, draw_overlay
 from magsuture.localize.pipeline import Localizer
 from magsuture.localize.result import STAGE_NAMES, Status, status_names
-from magsuture.video import VideoFileSource, VideoWriter
+from magsuture.video import VideoFileSource, VideoWriter, prefetch
 
 __all__ = ["OfflineSummary", "localize_video"]
 
@@ -132,7 +132,8 @@ def localize_video(
     if progress:
         progress(0, total=max(total, 0) if info.n_frames > 0 or stop else None)
     try:
-        for frame in source:
+        frames = prefetch(source)
+        for frame in frames:
             result = localizer.process(frame.image, frame.index, frame.time_s)
             writer.write(**result.as_row())
             summary.frames += 1
@@ -154,6 +155,8 @@ def localize_video(
             if progress:
                 progress(1, info=f"{summary.detected}/{summary.frames} detected")
     finally:
+        if "frames" in locals():
+            frames.close()  # stop the decoding thread before the decoder is released
         writer.close()
         if overlay_writer is not None:
             overlay_writer.close()
