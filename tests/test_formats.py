@@ -756,3 +756,20 @@ def test_write_labels_to_new_path_failure_leaves_nothing(tmp_path):
     with pytest.raises(ValueError):
         write_labels(tmp_path / "new.labels.h5", bad)
     assert only_files(tmp_path) == []
+
+
+def test_stream_rows_are_copied_when_queued(tmp_path):
+    """A caller that reuses one buffer for every row (as the Preprocessor does) must not change queued rows."""
+    from magsuture.formats.dataset import DatasetReader, DatasetWriter
+
+    buf = np.zeros((8, 8, 3), np.uint8)
+    mask = np.zeros((8, 8), np.uint8)
+    with DatasetWriter(tmp_path / "d.h5", size=8) as w:
+        vi = w.add_video("v.mp4", "v.labels.h5", "A")
+        for k in range(5):
+            buf[...] = k
+            mask[...] = k % 2
+            w.add_sample(image=buf, mask=mask, bits=np.zeros(4), theta=0.0, present=True, video_index=vi, frame=k, category="A")
+    with DatasetReader(tmp_path / "d.h5") as r:
+        assert [int(r.sample(k)["image"][0, 0, 0]) for k in range(5)] == [0, 1, 2, 3, 4]
+        assert [int(r.sample(k)["mask"][0, 0]) for k in range(5)] == [0, 1, 0, 1, 0]

@@ -80,8 +80,9 @@ class DatasetWriter(StreamWriter):
         """Append one sample; ``image`` (S,S,3) uint8 RGB, ``mask`` (S,S) uint8."""
         if image.shape != (self.size, self.size, 3) or mask.shape != (self.size, self.size):
             raise ValueError(f"sample of shape {image.shape}/{mask.shape}; expected ({self.size}, {self.size}, 3)")
+        # Copies: callers pass reused buffers (the Preprocessor's), and rows wait in a queue until flushed.
         self.append("samples", {
-            "image": image, "mask": mask, "bits": np.asarray(bits, np.uint8), "theta": theta, "present": present,
+            "image": np.array(image, copy=True), "mask": np.array(mask, copy=True), "bits": np.asarray(bits, np.uint8), "theta": theta, "present": present,
             "video_index": video_index, "frame": frame, "category": category.encode(),
         })
         # Image rows are large: write them out in small batches, not once a second.

@@ -234,7 +234,8 @@ class StreamWriter:
         unknown = set(row) - {f.name for f in table.fields}
         if unknown:
             raise KeyError(f"table '{group}' has no field(s) {sorted(unknown)}")
-        self._buffers[group].append(dict(row))
+        # Rows wait in memory until the next flush: copy arrays so a caller's reused buffer cannot change them.
+        self._buffers[group].append({k: (np.array(v, copy=True) if isinstance(v, np.ndarray) else v) for k, v in row.items()})
         if time.monotonic() - self._last_flush >= self.flush_interval_s:
             self.flush()
 
