@@ -49,7 +49,7 @@ $(DATA)/sim-train-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml
 
 model: $(MODEL)/model.yaml ## Train the shipped default model (fold 0 of 5 held out; seeds fixed)
 $(MODEL)/model.yaml: $(DATA)/sim-train-$(TRAIN_SIZE).h5
-	OPENBLAS_NUM_THREADS=1 $(MSX) train $< --out $(MODEL) --preset fast --folds 5 --fold 0 --epochs 5 --lr 3e-4 --threads 2 --seed 0 --name $(notdir $(MODEL))
+	OPENBLAS_NUM_THREADS=1 $(MSX) train $< --out $(MODEL) --preset fast --folds 5 --fold 0 --epochs 4 --lr 3e-4 --threads 2 --seed 0 --name $(notdir $(MODEL))
 
 eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml) and score them the paper's way
 	$(MSX) simulate dataset --recipe datasets/sim-eval.yaml --out $(DATA)/sim-eval

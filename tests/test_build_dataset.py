@@ -120,3 +120,20 @@ def test_cli_preview_and_size_check(tmp_path, clip, capsys):
     assert len(list((tmp_path / "d_preview").glob("*.png"))) == 3
     assert main(["build-masks", str(clip.labels), "--out", str(tmp_path / "e.h5"), "--size", "100"]) == 1
     assert "nearest valid is 96" in capsys.readouterr().err
+
+
+def test_each_sample_holds_its_own_frame(tmp_path, clip):
+    """Image, mask and frame index of every sample belong together (the pre-processing of that frame)."""
+    from magsuture.localize.preprocess import Preprocessor
+    from magsuture.video import VideoFileSource
+
+    build_dataset([clip.labels], tmp_path / "d.h5", BuildConfig(size=64, fps=None))
+    labels = read_labels(clip.labels)
+    pre = Preprocessor(labels.dish, 64)
+    with VideoFileSource(clip.video) as src:
+        expected = [pre(f.image).rgb.copy() for f in src]
+    with DatasetReader(tmp_path / "d.h5") as r:
+        for i in range(len(r)):
+            s = r.sample(i)
+            np.testing.assert_array_equal(s["image"], expected[int(s["frame"])])
+        assert len({r.sample(i)["mask"].tobytes() for i in range(len(r))}) > 1
