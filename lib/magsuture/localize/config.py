@@ -22,6 +22,11 @@ __all__ = ["LocalizerConfig"]
 _TRACKER_FIELDS = {f.name for f in dataclasses.fields(TrackerConfig)}
 
 
+# The tracking options are TrackerConfig's, flattened so one YAML mapping configures the localizer;
+# their defaults are taken from it so they cannot drift apart.
+_TRACKER_DEFAULTS = TrackerConfig()
+
+
 @dataclass(frozen=True)
 class LocalizerConfig:
     """Every parameter of the localizer, with the paper's defaults where it gives them.
@@ -110,22 +115,22 @@ class LocalizerConfig:
     needle_length_mm: float = NEEDLE_LENGTH_MM
     needle_diameter_mm: float = NEEDLE_DIAMETER_MM
     tracking: bool = True
-    flip_correction: bool = True
-    flip_threshold_deg: float = 120.0
-    flip_memory_s: float = 0.5
-    flip_max_consecutive: int = 15
-    kalman: bool = True
-    position_std_mm: float = 0.5
-    theta_std_deg: float = 2.0
-    accel_std_mm_s2: float = 200.0
-    angular_accel_std_deg_s2: float = 3000.0
-    gate_chi2: float = 16.27
-    max_coast_frames: int = 10
-    max_rejections: int = 5
-    guess_std_factor: float = 4.0
-    initial_speed_std_mm_s: float = 20.0
-    initial_turn_rate_std_deg_s: float = 120.0
-    default_dt_s: float = 1.0 / 60.0
+    flip_correction: bool = _TRACKER_DEFAULTS.flip_correction
+    flip_threshold_deg: float = _TRACKER_DEFAULTS.flip_threshold_deg
+    flip_memory_s: float = _TRACKER_DEFAULTS.flip_memory_s
+    flip_max_consecutive: int = _TRACKER_DEFAULTS.flip_max_consecutive
+    kalman: bool = _TRACKER_DEFAULTS.kalman
+    position_std_mm: float = _TRACKER_DEFAULTS.position_std_mm
+    theta_std_deg: float = _TRACKER_DEFAULTS.theta_std_deg
+    accel_std_mm_s2: float = _TRACKER_DEFAULTS.accel_std_mm_s2
+    angular_accel_std_deg_s2: float = _TRACKER_DEFAULTS.angular_accel_std_deg_s2
+    gate_chi2: float = _TRACKER_DEFAULTS.gate_chi2
+    max_coast_frames: int = _TRACKER_DEFAULTS.max_coast_frames
+    max_rejections: int = _TRACKER_DEFAULTS.max_rejections
+    guess_std_factor: float = _TRACKER_DEFAULTS.guess_std_factor
+    initial_speed_std_mm_s: float = _TRACKER_DEFAULTS.initial_speed_std_mm_s
+    initial_turn_rate_std_deg_s: float = _TRACKER_DEFAULTS.initial_turn_rate_std_deg_s
+    default_dt_s: float = _TRACKER_DEFAULTS.default_dt_s
 
     def __post_init__(self) -> None:
         def bad(name: str, want: str) -> ConfigError:

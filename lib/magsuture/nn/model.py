@@ -21,6 +21,8 @@ from typing import Any
 import torch
 from torch import nn
 
+# One definition of the input normalisation, shared with the pre-processing (paper Sec. III-B).
+from magsuture.localize.preprocess import IMAGENET_MEAN, IMAGENET_STD
 from magsuture.errors import ConfigError, InputError
 from magsuture.frames import BIT_NAMES
 from magsuture.nn.decoder import UnetDecoder
@@ -39,10 +41,6 @@ __all__ = [
     "nearest_valid_size",
 ]
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-"""Per-channel RGB mean of the [0, 1] input (paper Sec. III-B; torchvision's ImageNet weights)."""
-IMAGENET_STD = (0.229, 0.224, 0.225)
-"""Per-channel RGB standard deviation of the [0, 1] input."""
 OUTPUT_STRIDE = 32
 """The encoder halves the resolution five times: H and W must be multiples of this."""
 
