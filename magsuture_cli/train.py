@@ -39,6 +39,7 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
     --resume continues it. Under torchrun, trains with DistributedDataParallel.
     """
     import json
+    import os
     import shlex
     import sys
 
@@ -69,6 +70,8 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
     reproduce = "msx " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with progress_bar("train", None, unit="step") as advance:
         result = train_model(dataset, out, config, resume=resume, name=name, progress=advance, reproduce=reproduce)
+    if int(os.environ.get("RANK", "0")) != 0:
+        return  # under torchrun, rank 0 reports
     click.echo(f"trained {result.steps} steps ({result.epochs_done} epochs, {result.images_per_s:.1f} images/s); model in {result.out_dir}")
     if result.metrics:
         overall = result.metrics.get("overall", {})

@@ -89,3 +89,23 @@ def test_resume_without_checkpoint_is_refused(tmp_path):
 def test_unknown_config_key_is_refused():
     with pytest.raises(ConfigError, match="unknown key"):
         TrainConfig.from_dict({"epochz": 3})
+
+
+@pytest.mark.slow
+def test_distributed_data_parallel_under_torchrun(tmp_path):
+    """Two CPU processes (gloo) train one model with DDP and rank 0 writes it."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    torchrun = Path(sys.executable).with_name("torchrun")
+    if not torchrun.exists():
+        pytest.skip("torchrun not installed beside this python")
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=2, per_video=4)
+    msx = shutil.which("msx") or str(Path(sys.executable).with_name("msx"))
+    out = subprocess.run([str(torchrun), "--nproc_per_node", "2", "--master_port", "29561", msx, "train", str(ds), "--out", str(tmp_path / "m"),
+                          "--preset", "tiny", "--max-steps", "2", "--threads", "1"], capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.count("trained 2 steps") == 1
+    assert load_model(tmp_path / "m") is not None
