@@ -16,7 +16,7 @@ DATA ?= data
 MODEL ?= models/msx-fast-sim
 TRAIN_SIZE ?= 256
 
-.PHONY: help venv test test-all demo clean bench data masks model eval
+.PHONY: help venv test test-all demo clean bench data masks model eval servo-eval
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -49,12 +49,24 @@ $(DATA)/sim-train-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml
 
 model: $(MODEL)/model.yaml ## Train the shipped default model (fold 0 of 5 held out; seeds fixed)
 $(MODEL)/model.yaml: $(DATA)/sim-train-$(TRAIN_SIZE).h5
-	OPENBLAS_NUM_THREADS=1 $(MSX) train $< --out $(MODEL) --preset fast --folds 5 --fold 0 --epochs 4 --lr 3e-4 --threads 2 --seed 0 --name $(notdir $(MODEL))
+	OPENBLAS_NUM_THREADS=1 $(MSX) train $< --out $(MODEL) --preset fast --folds 5 --fold 0 --epochs 5 --optimizer adam --lr 1e-3 --threads 2 --seed 0 --name $(notdir $(MODEL))
 
 eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml) and score them the paper's way
 	$(MSX) simulate dataset --recipe datasets/sim-eval.yaml --out $(DATA)/sim-eval
 	$(MSX) localize-video $(DATA)/sim-eval/*.mp4 --model $(MODEL) --out-dir $(OUT)/eval/poses
 	$(MSX) eval $(OUT)/eval/poses/*.poses.h5 --labels $(DATA)/sim-eval/*.labels.h5 --out $(OUT)/eval/report
+
+servo-eval: $(STAMP) ## The paper's running-suture experiment in simulation, A-D, network and ideal localizer
+	$(MSX) plan-path running --tissue-center 0 0 --tissue-angle 90 --passes 3 --bite 3 --spacing 5 --speed 0.2 \
+	  --out $(OUT)/servo/running.yaml --preview $(OUT)/servo/running.png
+	for c in A B C D; do \
+	  $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$c --localizer network --model $(MODEL) --threads 1 --seed 1 --log $(OUT)/servo/network_$$c.h5 || true; \
+	  $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$c --localizer truth --seed 1 --log $(OUT)/servo/truth_$$c.h5 || true; \
+	  $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$c --localizer network --model $(MODEL) --threads 1 --seed 1 --gain 1 --integral-gain 0 --log $(OUT)/servo/paperlaw_$$c.h5 || true; \
+	done
+	$(MSX) eval $(OUT)/servo/network_*.h5 --out $(OUT)/servo/report_network
+	$(MSX) eval $(OUT)/servo/truth_*.h5 --out $(OUT)/servo/report_truth
+	$(MSX) eval $(OUT)/servo/paperlaw_*.h5 --out $(OUT)/servo/report_paperlaw
 
 bench: $(STAMP) ## Measure speed and memory (see BENCHMARKS.md for the recorded results)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run.py --model $(MODEL) --out $(OUT)/bench

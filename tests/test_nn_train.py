@@ -109,3 +109,9 @@ def test_distributed_data_parallel_under_torchrun(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.count("trained 2 steps") == 1
     assert load_model(tmp_path / "m") is not None
+
+
+def test_optimizer_choice_is_validated():
+    assert TrainConfig(optimizer="adam").optimizer == "adam"
+    with pytest.raises(ConfigError, match="optimizer"):
+        TrainConfig(optimizer="sgd")

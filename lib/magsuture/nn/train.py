@@ -61,6 +61,9 @@ class TrainConfig:
         Override the preset's.
     epochs, batch_size, lr : int, int, float
         Paper: 20, 4, 1e-4 with RMSprop.
+    optimizer : {"rmsprop", "adam"}
+        The paper's RMSprop, or Adam (converges in far fewer steps from a random start,
+        which is what a CPU-sized training run needs).
     max_steps : int or None
         Stop after this many optimiser steps (for a time-boxed run).
     folds : int
@@ -90,6 +93,7 @@ class TrainConfig:
     epochs: int = 20
     batch_size: int = 4
     lr: float = 1e-4
+    optimizer: str = "rmsprop"
     max_steps: int | None = None
     folds: int = 0
     fold: int = 0
@@ -109,6 +113,8 @@ class TrainConfig:
             raise ConfigError(f"training: epochs, batch_size and lr must be positive (got {self.epochs}, {self.batch_size}, {self.lr})")
         if self.folds < 0 or (self.folds > 1 and not 0 <= self.fold < self.folds):
             raise ConfigError(f"training: fold {self.fold} is not in 0..{self.folds - 1}")
+        if self.optimizer not in ("rmsprop", "adam"):
+            raise ConfigError(f"training: optimizer must be rmsprop or adam, got {self.optimizer!r}")
         object.__setattr__(self, "test_videos", tuple(self.test_videos))
         if self.decoder_channels is not None:
             object.__setattr__(self, "decoder_channels", tuple(int(c) for c in self.decoder_channels))
@@ -381,7 +387,7 @@ def train_model(
 
             load_encoder_weights(model.encoder, config.encoder_weights)
         model.to(device)
-        optimizer = torch.optim.RMSprop(model.parameters(), lr=config.lr)
+        optimizer = (torch.optim.RMSprop if config.optimizer == "rmsprop" else torch.optim.Adam)(model.parameters(), lr=config.lr)
         rng = np.random.default_rng(config.seed + rank)
         torch.manual_seed(config.seed)
         epoch, step = 0, 0
