@@ -223,6 +223,13 @@ def command(inputs, labels, model, dataset, videos, out_dir, compare_to, incorre
     else:
         if videos:
             raise click.UsageError("--videos selects dataset videos for --model")
+        if labels:
+            # `--labels a.labels.h5 b.labels.h5 ...` (a shell glob after --labels): the files after the
+            # first land among the inputs; labels files there are labels, as the user meant.
+            extra = [p for p, k in kinds.items() if k == "labels"]
+            labels = [*labels, *map(str, extra)]
+            paths = [p for p in paths if kinds[p] != "labels"]
+            kinds = {p: k for p, k in kinds.items() if k != "labels"}
         for p, k in kinds.items():
             if k not in ("poses", "servo_log"):
                 hint = {"labels": "; pass labels files with --labels", "dataset": "; evaluate a model with --model M --dataset D"}.get(k, "")
