@@ -35,9 +35,15 @@ if "$MSX" --help | grep -q "plan-path"; then
   "$MSX" plan-path running --tissue-center 0 0 --tissue-angle 90 --passes 3 --bite 4 --spacing 4 --speed 1.0 \
     --out "$OUT/running.yaml" --preview "$OUT/running.png"
 
-  say "6/6 servo: closed loop in simulation (category D scene, network localizer), then its tracking error"
-  "$MSX" servo --path "$OUT/running.yaml" --log "$OUT/servo_D.h5" --source sim --category D --localizer network --seconds "${DEMO_SERVO_SECONDS:-40}"
-  "$MSX" eval "$OUT/servo_D.h5" --out "$OUT/report_servo"
+  say "6/6 servo: closed loop in simulation along that path (honest plant: finite coils, friction, mismatch)"
+  echo "   a) with the network localizer in the loop (category D scene rendered every tick):" >&2
+  if ! "$MSX" servo --path "$OUT/running.yaml" --log "$OUT/servo_network_D.h5" --sim --category D --localizer network \
+       --seconds "${DEMO_SERVO_SECONDS:-40}"; then
+    echo "   -> the safety supervisor stopped it and zeroed the coils (reason above, also in /events of servo_network_D.h5)" >&2
+  fi
+  echo "   b) with the ideal localizer (the true pose), which separates control error from localization error:" >&2
+  "$MSX" servo --path "$OUT/running.yaml" --log "$OUT/servo_truth.h5" --sim --localizer truth --seconds "${DEMO_SERVO_SECONDS:-40}"
+  "$MSX" eval "$OUT/servo_truth.h5" --out "$OUT/report_servo"
 fi
 
 say "done: what ran and where it is"
@@ -46,5 +52,6 @@ cat >&2 <<MSG
   dish calibrations:       $OUT/trial_*.dish.yaml (+ .dish.png previews)
   poses:                   $OUT/trial_*.poses.h5, overlay $OUT/trial_D.overlay.mp4
   localization report:     $OUT/report_localization/ (metrics.json, metrics.csv, *.png)
-  servo log and report:    $OUT/servo_D.h5, $OUT/report_servo/
+  path and its preview:    $OUT/running.yaml, $OUT/running.png
+  servo logs and report:   $OUT/servo_network_D.h5, $OUT/servo_truth.h5, $OUT/report_servo/
 MSG
