@@ -26,18 +26,18 @@ outputs:
     names: [angle_up, angle_left, tip_visible, tail_visible]
     activation: sigmoid
     shape: (N, 4)
-weights: {file: weights.pt, dtype: float16, sha256: 11ddb6d8596ee97e1fc157d6fc66806372959ce0f92c779cd17ab17231048f4f,
+weights: {file: weights.pt, dtype: float16, sha256: e74e3cc8b2329c794f19df7dbfb774136f6d82d4f426b27cc007dfb9487eb218,
   bytes: 3260405}
 software: {torch: 2.13.0+cpu}
 training:
   preset: fast
   encoder_width: null
   decoder_channels: null
-  epochs: 5
+  epochs: 8
   batch_size: 4
   lr: 0.001
   optimizer: adam
-  max_steps: 3089
+  max_steps: 5600
   folds: 5
   fold: 0
   test_videos: []
@@ -56,44 +56,44 @@ training:
     saturation_range: [0.7, 1.3]
     lightness_range: [0.8, 1.2]
   loss: {dice_weight: 1.0, bits_weight: 1.0, smooth: 1.0}
-  steps: 3089
-  epochs_done: 3
-  images_per_s: 6.241592516363602
+  steps: 5600
+  epochs_done: 5
+  images_per_s: 10.738774648941092
 metrics:
   held_out:
-    overall: {n_frames: 960, n_present: 960, iou: 0.2248292064669696, precision: 0.3556609655610842,
-      recall: 0.37934047019858913, iou_frame_mean: 0.20983973843990042, angle_up_accuracy: 0.4635416666666667,
-      angle_up_precision: 0.4692737430167598, angle_up_recall: 0.9130434782608695,
-      angle_left_accuracy: 0.46770833333333334, angle_left_precision: 0.4660397074190178,
-      angle_left_recall: 1.0, tip_visible_accuracy: 0.7854166666666667, tip_visible_precision: 0.8210900473933649,
-      tip_visible_recall: 0.9264705882352942, tail_visible_accuracy: 0.81875, tail_visible_precision: 0.81875,
+    overall: {n_frames: 960, n_present: 960, iou: 0.3282615239169235, precision: 0.48415839726875387,
+      recall: 0.5048180360146562, iou_frame_mean: 0.30981682228147184, angle_up_accuracy: 0.60625,
+      angle_up_precision: 0.578544061302682, angle_up_recall: 0.6565217391304348,
+      angle_left_accuracy: 0.5354166666666667, angle_left_precision: 0.5, angle_left_recall: 0.8340807174887892,
+      tip_visible_accuracy: 0.7427083333333333, tip_visible_precision: 0.8111801242236025,
+      tip_visible_recall: 0.8729946524064172, tail_visible_accuracy: 0.81875, tail_visible_precision: 0.81875,
       tail_visible_recall: 1.0}
     per_category:
-      A: {n_frames: 180, n_present: 180, iou: 0.43158437822457085, precision: 0.521725161119616,
-        recall: 0.7141194122516556, iou_frame_mean: 0.44447141421088676, angle_up_accuracy: 0.4777777777777778,
-        angle_up_precision: 0.4777777777777778, angle_up_recall: 1.0, angle_left_accuracy: 0.5888888888888889,
-        angle_left_precision: 0.5888888888888889, angle_left_recall: 1.0, tip_visible_accuracy: 1.0,
+      A: {n_frames: 180, n_present: 180, iou: 0.5498867240598097, precision: 0.647474337907339,
+        recall: 0.7848716887417219, iou_frame_mean: 0.5526361848716806, angle_up_accuracy: 0.6333333333333333,
+        angle_up_precision: 0.5657894736842105, angle_up_recall: 1.0, angle_left_accuracy: 0.5777777777777777,
+        angle_left_precision: 0.6, angle_left_recall: 0.8490566037735849, tip_visible_accuracy: 1.0,
         tip_visible_precision: 1.0, tip_visible_recall: 1.0, tail_visible_accuracy: 1.0,
         tail_visible_precision: 1.0, tail_visible_recall: 1.0}
-      B: {n_frames: 180, n_present: 180, iou: 0.10981948496201632, precision: 0.20055710306406685,
-        recall: 0.19532237673830594, iou_frame_mean: 0.14688277309547018, angle_up_accuracy: 0.5333333333333333,
-        angle_up_precision: 0.5333333333333333, angle_up_recall: 1.0, angle_left_accuracy: 0.5944444444444444,
-        angle_left_precision: 0.5944444444444444, angle_left_recall: 1.0, tip_visible_accuracy: 1.0,
-        tip_visible_precision: 1.0, tip_visible_recall: 1.0, tail_visible_accuracy: 1.0,
-        tail_visible_precision: 1.0, tail_visible_recall: 1.0}
-      C: {n_frames: 300, n_present: 300, iou: 0.2519672264135637, precision: 0.39905439782100366,
-        recall: 0.4060343024471868, iou_frame_mean: 0.21964200275915555, angle_up_accuracy: 0.5733333333333334,
-        angle_up_precision: 0.6287878787878788, angle_up_recall: 0.8469387755102041,
-        angle_left_accuracy: 0.37666666666666665, angle_left_precision: 0.37666666666666665,
-        angle_left_recall: 1.0, tip_visible_accuracy: 0.69, tip_visible_precision: 0.7405857740585774,
-        tip_visible_recall: 0.8509615384615384, tail_visible_accuracy: 0.62, tail_visible_precision: 0.62,
+      B: {n_frames: 180, n_present: 180, iou: 0.1657432974080342, precision: 0.3386844308543555,
+        recall: 0.24504846186262116, iou_frame_mean: 0.20254044182939165, angle_up_accuracy: 0.4222222222222222,
+        angle_up_precision: 0.4714285714285714, angle_up_recall: 0.6875, angle_left_accuracy: 0.5555555555555556,
+        angle_left_precision: 0.6030534351145038, angle_left_recall: 0.7383177570093458,
+        tip_visible_accuracy: 1.0, tip_visible_precision: 1.0, tip_visible_recall: 1.0,
+        tail_visible_accuracy: 1.0, tail_visible_precision: 1.0, tail_visible_recall: 1.0}
+      C: {n_frames: 300, n_present: 300, iou: 0.3921537783930032, precision: 0.4960799140366936,
+        recall: 0.6517987868646726, iou_frame_mean: 0.34197211205929146, angle_up_accuracy: 0.5033333333333333,
+        angle_up_precision: 0.6974789915966386, angle_up_recall: 0.42346938775510207,
+        angle_left_accuracy: 0.34, angle_left_precision: 0.33067729083665337, angle_left_recall: 0.7345132743362832,
+        tip_visible_accuracy: 0.6833333333333333, tip_visible_precision: 0.8192090395480226,
+        tip_visible_recall: 0.6971153846153846, tail_visible_accuracy: 0.62, tail_visible_precision: 0.62,
         tail_visible_recall: 1.0}
-      D: {n_frames: 300, n_present: 300, iou: 0.11623975877927695, precision: 0.21940843370030758,
-        recall: 0.19820825759542976, iou_frame_mean: 0.09703264786471162, angle_up_accuracy: 0.30333333333333334,
-        angle_up_precision: 0.2656826568265683, angle_up_recall: 0.8780487804878049,
-        angle_left_accuracy: 0.41, angle_left_precision: 0.40404040404040403, angle_left_recall: 1.0,
-        tip_visible_accuracy: 0.6233333333333333, tip_visible_precision: 0.636734693877551,
-        tip_visible_recall: 0.8666666666666667, tail_visible_accuracy: 0.8, tail_visible_precision: 0.8,
+      D: {n_frames: 300, n_present: 300, iou: 0.21076446382608982, precision: 0.36374954022012845,
+        recall: 0.33383536743702935, iou_frame_mean: 0.19633574322077496, angle_up_accuracy: 0.8033333333333333,
+        angle_up_precision: 0.6036036036036037, angle_up_recall: 0.8170731707317073,
+        angle_left_accuracy: 0.6933333333333334, angle_left_precision: 0.5660377358490566,
+        angle_left_recall: 1.0, tip_visible_accuracy: 0.49333333333333335, tip_visible_precision: 0.5522388059701493,
+        tip_visible_recall: 0.8222222222222222, tail_visible_accuracy: 0.8, tail_visible_precision: 0.8,
         tail_visible_recall: 1.0}
 data:
   dataset: data/sim-train-256.h5
@@ -305,14 +305,13 @@ data:
   samples_test: 960
 reproduce: make data masks model  (msx train data/sim-train-256.h5 --out models/msx-fast-sim
   --preset fast --folds 5 --fold 0 --epochs 5 --optimizer adam --lr 1e-3 --threads
-  2 --seed 0; this run was stopped after 3,089 steps, 3.2 epochs, by the session's
-  time)
-notes: 'Trained on CPU (2 cores) for 21 minutes: 3,089 Adam steps of batch 4 on 3,840
-  frames of 128 simulated trials (datasets/sim-train.yaml, 1280x1024 at 10 FPS, categories
-  A:B:C:D = 3:3:5:5), fold 0 of 5 held out by video (32 videos, 960 frames). It finds
-  the needle''s LINE well (across-needle error 0.1-0.25 mm, heading 0.5-2 deg on fresh
-  clips) but is under-trained: held-out mask IoU 0.22, and its angle_up/angle_left
-  bits are at chance, so it cannot yet tell the tip from the tail (flips in ~60% of
-  frames) nor place the centre along the needle well (along-needle RMS 1.7-4 mm).
-  The paper trained 20 epochs on 37,990 frames with ImageNet weights; give this recipe
-  more steps (a GPU) before relying on it.'
+  2 --seed 0 --max-steps 5600; this run was stopped and resumed twice, see notes)
+notes: 'Trained on CPU (2 cores) for about 40 minutes: 5,600 Adam steps (lr 1e-3)
+  of batch 4, 5.8 epochs of 3,840 frames of 128 simulated trials (datasets/sim-train.yaml,
+  1280x1024 at 10 FPS, categories A:B:C:D = 3:3:5:5), fold 0 of 5 held out by video
+  (32 videos, 960 frames); stopped by SIGTERM at step 3,089 and resumed from its checkpoint.
+  It finds the needle''s line well (across-needle error 0.06-0.13 mm in A-C on fresh
+  clips) but is under-trained: held-out mask IoU 0.33, angle_up/angle_left accuracy
+  0.61/0.54, so it often swaps tip and tail (flips in ~43% of frames) and misplaces
+  the centre along the needle. The paper trained 20 epochs on 37,990 frames from ImageNet
+  weights; give this recipe more steps (a GPU) before relying on it.'

@@ -1,17 +1,17 @@
 msx_format: train_config
 msx_version: 1
 msx_software_version: 0.1.0
-msx_command: msx train data/sim-train-256.h5 --out models/msx-fast-sim --preset fast
-  --folds 5 --fold 0 --epochs 5 --optimizer adam --lr 1e-3 --threads 2 --seed 0 --name
-  msx-fast-sim --resume --max-steps 3089
+msx_command: msx -v train data/sim-train-256.h5 --out models/msx-fast-sim --preset
+  fast --folds 5 --fold 0 --epochs 8 --optimizer adam --lr 1e-3 --threads 2 --seed
+  0 --name msx-fast-sim --resume --max-steps 5600
 preset: fast
 encoder_width: null
 decoder_channels: null
-epochs: 5
+epochs: 8
 batch_size: 4
 lr: 0.001
 optimizer: adam
-max_steps: 3089
+max_steps: 5600
 folds: 5
 fold: 0
 test_videos: [simtrain_A_000.mp4, simtrain_A_002.mp4, simtrain_A_004.mp4, simtrain_A_007.mp4,
