@@ -280,5 +280,6 @@ def scale_to_limit(currents_A: np.ndarray, current_limit_A: float) -> np.ndarray
     if not current_limit_A > 0:
         raise InputError(f"current limit must be positive; got {current_limit_A} A")
     peak = np.max(np.abs(i), axis=-1, keepdims=True)
-    factor = np.where(peak > current_limit_A, current_limit_A / np.where(peak > 0, peak, 1.0), 1.0)
+    with np.errstate(over="ignore", divide="ignore"):  # the quotient is only used where peak > limit
+        factor = np.where(peak > current_limit_A, current_limit_A / np.where(peak > 0, peak, 1.0), 1.0)
     return i * factor
