@@ -104,7 +104,7 @@ def interpolate_keyframes(labels: VideoLabels, *, length_px: float | None = None
     both_absent = bracketed & ~labels.present[a] & ~labels.present[b]
 
     # Start from "unlabelled" and overwrite the rows that have two anchors that agree.
-    _clear(labels, idx)
+    labels.clear_pose(idx)
     labels.origin[idx] = ORIGIN["unlabelled"]
 
     sel = idx[both_absent]
@@ -134,13 +134,3 @@ def interpolate_keyframes(labels: VideoLabels, *, length_px: float | None = None
         labels.tail_visible[i] = np.where(nearer_a, labels.tail_visible[ia], labels.tail_visible[ib])
         labels.origin[i] = ORIGIN["interpolated"]
     return fill
-
-
-def _clear(labels: VideoLabels, rows: np.ndarray) -> None:
-    labels.present[rows] = False
-    labels.center_px[rows] = np.nan
-    labels.theta[rows] = np.nan
-    labels.tip_px[rows] = np.nan
-    labels.tail_px[rows] = np.nan
-    labels.tip_visible[rows] = False
-    labels.tail_visible[rows] = False

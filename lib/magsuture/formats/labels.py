@@ -146,13 +146,7 @@ class VideoLabels:
         from magsuture.frames import heading_from_points_px
 
         if tip_px is None or tail_px is None:
-            self.present[i] = False
-            self.center_px[i] = np.nan
-            self.theta[i] = np.nan
-            self.tip_px[i] = np.nan
-            self.tail_px[i] = np.nan
-            self.tip_visible[i] = False
-            self.tail_visible[i] = False
+            self.clear_pose(i)
         else:
             tip = np.asarray(tip_px, float)
             tail = np.asarray(tail_px, float)
@@ -165,6 +159,19 @@ class VideoLabels:
             self.tail_visible[i] = bool(tail_visible)
         self.origin[i] = ORIGIN[origin]
         self.keyframe[i] = bool(keyframe)
+
+    def clear_pose(self, rows) -> None:
+        """Mark ``rows`` (an index, slice or index array) as without a needle: NaN pose, ends hidden.
+
+        ``origin`` and ``keyframe`` are left to the caller.
+        """
+        self.present[rows] = False
+        self.center_px[rows] = np.nan
+        self.theta[rows] = np.nan
+        self.tip_px[rows] = np.nan
+        self.tail_px[rows] = np.nan
+        self.tip_visible[rows] = False
+        self.tail_visible[rows] = False
 
     def tissue_at(self, frame: int) -> list[np.ndarray]:
         """Vertices (K, 2) of every tissue polygon that applies to ``frame``."""
