@@ -38,9 +38,13 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=6.0, help="Cap on the commanded tip speed, mm/s.")
 @click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
 @click.option("--stale-timeout", "stale_timeout_s", type=float, default=0.5, help="Zero the coils after this long without a trusted localization, s.")
+@click.option("--polarity-check/--no-polarity-check", default=True,
+              help="Judge which end is the tip from the needle's response to the currents, and reverse a swapped track (the paper trusts the network's bits).")
+@click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
-            integral_gain_per_s2, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s) -> None:
+            integral_gain_per_s2, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
+            polarity_check, start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     Every stop (end of path, Ctrl-C, stale localization, a pose outside the
@@ -56,6 +60,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     from magsuture.formats.path import read_path
     from magsuture.rig import load_rig
     from magsuture.servo.loop import LoopConfig, run_servo
+    from magsuture.servo.polarity import PolarityConfig
     from magsuture.servo.safety import SafetyConfig
     from magsuture_cli._common import stderr_is_terminal
     from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, plant_config_from, rig_file_text
@@ -97,6 +102,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     try:
         result = run_servo(path, rig, source=cam, sensor=sensor, controller=controller, driver=drv, log_path=log_file,
                            safety=SafetyConfig(stale_timeout_s=stale_timeout_s),
+                           polarity=PolarityConfig(enabled=polarity_check, start_prior=start_prior),
                            loop=LoopConfig(rate_hz=rate_hz, realtime=realtime or source != "sim", max_seconds=max_seconds),
                            attrs=attrs, progress=progress)
     finally:

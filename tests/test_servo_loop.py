@@ -19,6 +19,7 @@ from magsuture.rig import Rig
 from magsuture.servo.drivers import SerialDriver, SimDriver
 from magsuture.servo.emulator import open_pty_emulator
 from magsuture.servo.loop import STAGES, LoopConfig, run_servo
+from magsuture.servo.polarity import PolarityConfig
 from magsuture.servo.metrics import timing_summary, tracking_summary
 from magsuture.servo.safety import SafetyConfig, Status
 from magsuture.servo.sensors import GroundTruthSensor, Measurement, missing
@@ -30,7 +31,7 @@ FAST = replace(PlantConfig.ideal(), substep_s=1 / 60)
 PATH = SuturePath(np.array([[-4.0, -1.0], [3.0, -1.0], [3.0, 2.0]]), 1.0)
 
 
-def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None, loop=None, plant=FAST, **driver_kw):
+def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None, loop=None, plant=FAST, polarity=None, **driver_kw):
     camera, sim_driver, plant_obj = simulated_rig(path, RIG, plant_config=plant, rng=np.random.default_rng(0))
     driver = sim_driver
     if driver_cls is not SimDriver:
@@ -38,7 +39,7 @@ def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None,
         camera.driver = driver
     result = run_servo(
         path, RIG, source=camera, sensor=sensor or GroundTruthSensor(), controller=TipController(RIG), driver=driver,
-        log_path=tmp_path / "servo.h5", safety=safety, loop=loop or LoopConfig(settle_s=0.5),
+        log_path=tmp_path / "servo.h5", safety=safety, loop=loop or LoopConfig(settle_s=0.5), polarity=polarity,
     )
     return result, read_servo_log(tmp_path / "servo.h5"), driver, plant_obj
 
@@ -111,11 +112,61 @@ class _Flipped(GroundTruthSensor):
 
 
 def test_a_polarity_swap_runs_away_and_is_stopped(tmp_path):
+    # Without the polarity check (the paper's loop), a swapped localizer is only caught by the runaway.
     path = SuturePath(np.array([[0.0, 0.0], [10.0, 0.0]]), 1.0)
-    result, log, driver, _ = _run(tmp_path, path=path, sensor=_Flipped(), safety=SafetyConfig(max_tracking_error_mm=3.0))
+    result, log, driver, _ = _run(
+        tmp_path, path=path, sensor=_Flipped(), safety=SafetyConfig(max_tracking_error_mm=3.0), polarity=PolarityConfig(enabled=False)
+    )
     assert result.code in (Status.TRACKING_LOST, Status.OUTSIDE_WORKSPACE)
     _assert_zeroed_last(log, result.code)
     np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
+def test_a_swapped_localizer_is_caught_by_the_needles_response_to_the_currents(tmp_path):
+    # No start prior: the track starts on the wrong end and the loop first pushes the needle away.
+    path = SuturePath(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]]), 1.0)
+    sensor = _Flipped(noise_mm=0.2, noise_deg=1.0, rng=np.random.default_rng(1))
+    result, log, driver, _ = _run(
+        tmp_path, path=path, sensor=sensor, safety=SafetyConfig(max_tracking_error_mm=30.0), polarity=PolarityConfig(start_prior=False)
+    )
+    assert result.code == Status.END_OF_PATH and result.zeroed
+    reversals = log.events["t_s"][log.events["code"] == int(Status.POLARITY_REVERSED)]
+    assert len(reversals) == 1 and 0.0 < reversals[0] < 1.5
+    assert result.tip_rms_true_mm < 1.5
+    late = log.log["t_s"][:-1] > 3.0
+    err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
+    assert np.sqrt(np.mean(err[late] ** 2)) < 0.3
+    # From then on every measurement is turned back to continue the (right) track.
+    assert np.all(log.log["status"][:-1][late] == int(Status.FLIPPED))
+
+
+def test_a_correct_localizer_is_never_reversed(tmp_path):
+    sensor = GroundTruthSensor(noise_mm=0.3, noise_deg=2.0, rng=np.random.default_rng(2))
+    result, log, _, _ = _run(tmp_path, sensor=sensor, plant=PlantConfig(), polarity=PolarityConfig(start_prior=False))
+    assert result.code == Status.END_OF_PATH
+    assert int(Status.POLARITY_REVERSED) not in log.events["code"].tolist()
+
+
+def test_the_start_prior_names_the_end_at_the_paths_start_the_tip(tmp_path):
+    result, log, _, _ = _run(tmp_path, sensor=_Flipped())
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.05
+    codes = log.events["code"].tolist()
+    assert codes.count(int(Status.POLARITY_REVERSED)) == 1
+    assert log.events["t_s"][codes.index(int(Status.POLARITY_REVERSED))] == 0.0
+
+
+class _FlipsEveryOtherFrame(GroundTruthSensor):
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        return Measurement(m.center_mm, m.theta + np.pi * (frame.index % 2), True)
+
+
+def test_frame_to_frame_flips_are_turned_back_not_rejected(tmp_path):
+    result, log, _, _ = _run(tmp_path, sensor=_FlipsEveryOtherFrame())
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.05
+    status = log.log["status"][:-1]
+    assert not np.any(status == int(Status.REJECTED_JUMP))
+    assert 0.4 < np.mean(status == int(Status.FLIPPED)) < 0.6
 
 
 class _HangsOnce(SimDriver):

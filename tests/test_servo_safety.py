@@ -26,7 +26,9 @@ def test_a_measurement_near_the_prediction_is_trusted():
     np.testing.assert_allclose(v.center_mm, [1.5, 2.0])
 
 
-@pytest.mark.parametrize("jump", [(2.5, 0.0, 0.0), (0.0, 0.0, math.radians(25)), (0.0, 0.0, math.pi)])
+@pytest.mark.parametrize(
+    "jump", [(2.5, 0.0, 0.0), (0.0, 0.0, math.radians(25)), (0.0, 0.0, math.pi - math.radians(25)), (2.5, 0.0, math.pi)]
+)
 def test_implausible_jumps_and_flips_are_rejected_and_coasted(jump):
     s = SafetySupervisor(RIG)
     s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
@@ -36,6 +38,16 @@ def test_implausible_jumps_and_flips_are_rejected_and_coasted(jump):
     np.testing.assert_allclose(v.center_mm, predicted[0])  # control continues on the prediction
     assert v.theta == pytest.approx(0.3)
     assert v.events[0][0] == Status.LOCALIZATION_LOST and "jumped" in v.events[0][1]
+
+
+@pytest.mark.parametrize("turn_deg", [180.0, 170.0, -175.0])
+def test_a_heading_reversed_against_the_prediction_is_turned_back_and_trusted(turn_deg):
+    s = SafetySupervisor(RIG)
+    s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    v = s.assess(_m(0.2, 0.0, 0.3 + math.radians(turn_deg)), 0.033, (np.array([0.1, 0.0]), 0.3))
+    assert v.status == Status.FLIPPED and v.stop is None and not v.events
+    np.testing.assert_allclose(v.center_mm, [0.2, 0.0])  # the centre is kept
+    assert v.theta == pytest.approx(0.3 + math.radians(turn_deg - 180.0) if turn_deg > 0 else 0.3 + math.radians(turn_deg + 180.0))
 
 
 def test_stale_localization_stops_after_the_timeout():

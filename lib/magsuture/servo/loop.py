@@ -3,8 +3,10 @@
 One tick at time ``t`` (seconds since the start, which is also the path's ``t = 0``):
 
 1. ``source``:   ``frame = source.read(t)`` (the simulated camera first advances the plant to ``t``);
-2. ``localize``: ``measurement = sensor.measure(frame, t)``; the supervisor trusts it, rejects a
-   jump, or coasts on the dipole model's prediction from the last trusted pose;
+2. ``localize``: ``measurement = sensor.measure(frame, t)``; the supervisor trusts it (turning a
+   180-degree flip back), rejects a jump, or coasts on the dipole model's prediction from the
+   last trusted pose; the polarity monitor compares the observed move with the one the
+   currents should have caused and reverses the track when tip and tail are swapped;
 3. ``control``:  ``currents = controller.step(pose, reference(t), dt)``, then the tracking and
    command checks;
 4. ``driver``:   ``set_currents`` and ``read_currents`` (each bounded by a timeout), the read-back check;
@@ -30,7 +32,7 @@ import math
 import tempfile
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -41,9 +43,11 @@ from magsuture.control.controller import TipController, predict_pose
 from magsuture.control.reference import Reference
 from magsuture.errors import ConfigError, DeviceError
 from magsuture.formats.path import SuturePath, write_path
+from magsuture.frames import wrap_angle
 from magsuture.formats.servo_log import ServoLogWriter
 from magsuture.rig import Rig
 from magsuture.servo.drivers import GuardedDriver
+from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
@@ -182,6 +186,7 @@ def run_servo(
     log_path: Path | str,
     safety: SafetyConfig | None = None,
     loop: LoopConfig | None = None,
+    polarity: PolarityConfig | None = None,
     attrs: Mapping[str, Any] | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> ServoResult:
@@ -205,6 +210,8 @@ def run_servo(
         The ``servo.h5`` to write (replaced if it exists).
     safety : SafetyConfig
     loop : LoopConfig
+    polarity : PolarityConfig
+        The check of tip/tail identity from the needle's response (default on).
     attrs : mapping
         Extra or overriding root attributes of the log (``environment``, ``rig_yaml`` from the file...).
     progress : callable or None
@@ -222,11 +229,13 @@ def run_servo(
     """
     safety = safety or SafetyConfig()
     loop = loop or LoopConfig()
+    polarity = polarity or PolarityConfig()
     n = rig.n_coils
     # A simulated amplifier in simulated time cannot hang, and a busy computer must not make it look hung.
     inline = bool(getattr(driver, "simulated", False)) and not loop.realtime
     guard = driver if isinstance(driver, GuardedDriver) else GuardedDriver(driver, safety.driver_timeout_s, inline=inline)
     supervisor = SafetySupervisor(rig, safety)
+    monitor = PolarityMonitor(rig, polarity)
     reference = Reference(path)
     half_mm = rig.needle_length_m * 1e3 / 2.0
     gains = {
@@ -234,6 +243,7 @@ def run_servo(
         "current_limit_A": controller.current_limit_A,
         "slew_limit_A_per_s": controller.slew_limit_A_per_s,
         "safety": safety.to_dict(),
+        "polarity": polarity.to_dict(),
         "loop": asdict(loop),
     }
     all_attrs: dict[str, Any] = {
@@ -286,6 +296,7 @@ def run_servo(
         controller.reset()
         clock = _Clock(loop.period_s, loop.realtime)
         pose_for_prediction: tuple[np.ndarray, float, np.ndarray, float] | None = None
+        trusted_before: tuple[np.ndarray, float, np.ndarray, float] | None = None
         t_prev: float | None = None
         last_progress = time.monotonic()
         last_progress_ticks = 0
@@ -312,6 +323,22 @@ def run_servo(
             verdict = supervisor.assess(measurement, t, predicted)
             for code, why in verdict.events:
                 event(code, why, t)
+            if pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
+                if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
+                    verdict = replace(verdict, theta=float(wrap_angle(float(verdict.theta) + math.pi)), status=Status.FLIPPED)
+                    event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
+                          "heading turned by 180 deg (the path starts at the tip)", t)
+            if trusted_before is not None and verdict.stop is None and verdict.status in (Status.OK, Status.FLIPPED):
+                # Only between two trusted ticks: a coasted pose is the model's own guess.
+                c0, th0, i0, tp = trusted_before
+                evidence = monitor.update((c0, th0), i0, t - tp, (verdict.center_mm, float(verdict.theta)))
+                if evidence.reverse:
+                    verdict = replace(verdict, theta=float(wrap_angle(float(verdict.theta) + math.pi)))
+                    # The old integral was built on the wrong end; keep the slew state (no current step).
+                    controller.reset(controller.last_currents_A)
+                    event(Status.POLARITY_REVERSED,
+                          f"tip and tail swapped: the needle moved against the currents' prediction "
+                          f"(evidence {-polarity.threshold:g} reached); heading turned by 180 deg", t)
             ref = reference(t)
             last["ref"] = ref.position_mm
             true_center = getattr(frame, "true_center_mm", None)
@@ -355,6 +382,7 @@ def run_servo(
             stage = "log"
             if verdict.center_mm is not None:
                 pose_for_prediction = (verdict.center_mm, float(verdict.theta), currents.copy(), t)
+            trusted_before = pose_for_prediction if verdict.status in (Status.OK, Status.FLIPPED) else None
             elapsed = t4 - tick_start
             missed = elapsed > loop.period_s or (loop.realtime and clock.now(k) - k * loop.period_s > loop.period_s)
             stage_ms[:4] = np.array([t1 - tick_start, t2 - t1, t3 - t2, t4 - t3], dtype=np.float32) * 1e3
@@ -370,7 +398,7 @@ def run_servo(
             if np.all(np.isfinite(last["true_tip"])):
                 sums["true"] += float(np.sum((last["true_tip"] - ref.position_mm) ** 2))
                 sums["n_true"] += 1
-            if verdict.status == Status.OK:
+            if verdict.status in (Status.OK, Status.FLIPPED):
                 tip_trusted = controller.tip_of(verdict.center_mm, verdict.theta)
                 sums["meas"] += float(np.sum((tip_trusted - ref.position_mm) ** 2))
                 sums["n_meas"] += 1

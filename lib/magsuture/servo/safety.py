@@ -5,10 +5,16 @@ stopping. Per tick the loop asks the supervisor to :meth:`~SafetySupervisor.asse
 the localization against the pose the dipole model predicts from the last
 trusted one; the answer is the pose to control on and a status:
 
+* a measurement whose heading is ~180 degrees from the prediction (within
+  ``max_jump_deg`` of the reversed heading) is the localizer naming the other
+  end the tip: the needle cannot turn that far in a tick, so it is **flipped**
+  back (heading + pi, the centre kept: it was placed from the end seen, which is
+  the same point whatever it is called). A swapped tip and tail makes the plant
+  look like ``-g`` and the loop run away, so such a frame must never reach the
+  controller as it is; whether the *track* has the right end is judged from the
+  needle's response to the currents (:mod:`magsuture.servo.polarity`);
 * a measurement is **rejected** when it jumps implausibly from the prediction
-  (more than ``max_jump_mm`` or ``max_jump_deg``): a swapped tip and tail (a 180
-  degree jump) makes the plant look like ``-g`` and the loop run away, so such
-  a frame must never reach the controller;
+  (more than ``max_jump_mm`` or ``max_jump_deg``, after the flip above);
 * without a trusted measurement the loop **coasts** on the prediction;
 * without one for ``stale_timeout_s`` it **stops**;
 * a trusted pose with either needle end outside the workspace (dish radius
@@ -31,7 +37,7 @@ from enum import IntEnum
 import numpy as np
 
 from magsuture.errors import ConfigError
-from magsuture.frames import angle_difference
+from magsuture.frames import angle_difference, wrap_angle
 from magsuture.rig import Rig
 from magsuture.servo.sensors import Measurement
 
@@ -47,12 +53,14 @@ class Status(IntEnum):
     SATURATED = 1
     COASTING = 2
     REJECTED_JUMP = 3
+    FLIPPED = 4
     # events that are not stops
     STARTED = 50
     DRIVER_READY = 51
     LOCALIZATION_LOST = 52
     LOCALIZATION_REGAINED = 53
     ZEROING_FAILED = 54
+    POLARITY_REVERSED = 55
     # stops
     END_OF_PATH = 100
     TIME_LIMIT = 101
@@ -153,7 +161,7 @@ class Assessment:
         The pose to control on (measured or predicted); None before any trusted pose.
     theta : float or None
     status : Status
-        ``OK``, ``COASTING`` or ``REJECTED_JUMP``.
+        ``OK``, ``FLIPPED`` (trusted after turning it 180 degrees), ``COASTING`` or ``REJECTED_JUMP``.
     stop : Stop or None
     events : list of (Status, str)
         Notable changes (localization lost or regained) to log.
@@ -227,6 +235,10 @@ class SafetySupervisor:
             if predicted is not None:
                 jump_mm = float(np.linalg.norm(center - predicted[0]))
                 jump_deg = abs(math.degrees(float(angle_difference(theta, predicted[1]))))
+                if 180.0 - jump_deg <= cfg.max_jump_deg:
+                    theta = float(wrap_angle(theta + math.pi))
+                    jump_deg = 180.0 - jump_deg
+                    status = Status.FLIPPED
                 if jump_mm > cfg.max_jump_mm or jump_deg > cfg.max_jump_deg:
                     status = Status.REJECTED_JUMP
                     reason = f"localization jumped {jump_mm:.2f} mm / {jump_deg:.1f} deg from the predicted pose"
