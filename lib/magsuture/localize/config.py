@@ -69,6 +69,12 @@ class LocalizerConfig:
         line was fitted to the inliers of every cluster).
     length_factor : float
         Algorithm 1's bound in needle lengths (paper: 1.1).
+    max_length_factor : float or None
+        A needle is never longer than itself: when the needle points span more
+        than ``max_length_factor`` needle lengths along the line (a suture thread
+        leaving the tail in line, a look-alike touching an end), keep the
+        needle-long window (one length) holding the most points (the thread is thinner than
+        the needle, so fewer mask pixels per millimetre). None: off (the paper).
     endpoint_extension_px : float
         Each visible end moved outward by this much (0: the masks the network
         learns from are drawn with ``cv2.fillPoly``, whose extreme pixel centres
@@ -106,6 +112,7 @@ class LocalizerConfig:
     drop_small_after_ransac: bool = True
     refit_needle_line: bool = True
     length_factor: float = DEFAULT_LENGTH_FACTOR
+    max_length_factor: float | None = 1.05
     endpoint_extension_px: float = 0.0
     visibility_threshold: float = 0.5
     debias: bool = True
@@ -161,6 +168,8 @@ class LocalizerConfig:
             raise bad("ransac_stop_probability", "a number in (0, 1)")
         if not (float(self.crop_margin) >= 0.0):
             raise bad("crop_margin", "a non-negative fraction")
+        if self.max_length_factor is not None and not (math.isfinite(float(self.max_length_factor)) and float(self.max_length_factor) >= 1.0):
+            raise bad("max_length_factor", "a number of needle lengths >= 1, or null")
         if not math.isfinite(float(self.endpoint_extension_px)):
             raise bad("endpoint_extension_px", "a finite number of pixels")
         for name in ("dbscan_min_samples", "ransac_max_trials"):

@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -28,7 +28,7 @@ from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.correction import correct_pose
 from magsuture.localize.debias import BiasMap
-from magsuture.localize.needle_points import NeedlePoints, extreme_points_along, grow_needle_points
+from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
 from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
 from magsuture.localize.result import STAGE_NAMES, LocalizationResult, PoseEstimate, Status, TrackStatus
@@ -217,6 +217,15 @@ def analyse_mask(
         point, direction = fit_line_lsq(needle.points)
     else:
         point, direction = line.point, line.direction
+    if config.max_length_factor is not None:
+        t = (needle.points - point) @ direction
+        too_long = float(t.max() - t.min()) > config.max_length_factor * length_px
+        # Longer than the needle can be: keep the needle's own length (+1 px for the rasterised ends).
+        keep = densest_window_along(needle.points, point, direction, length_px + 1.0) if too_long else np.ones(len(t), bool)
+        if not keep.all() and keep.sum() >= 2:
+            needle = replace(needle, points=needle.points[keep])
+            if config.refit_needle_line:
+                point, direction = fit_line_lsq(needle.points)
     end_lo, end_hi = extreme_points_along(needle.points, point, direction, extension_px=config.endpoint_extension_px)
     t5 = clock()
     timings["needle_points"] = (t5 - t4) * 1e3
