@@ -16,6 +16,8 @@ import click
 @click.option("--batch-size", type=int, default=None, help="Batch size.  [default: 4]")
 @click.option("--lr", type=float, default=None, help="Learning rate.  [default: 1e-4]")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), default=None, help="RMSprop (the paper's) or Adam.  [default: rmsprop]")
+@click.option("--mask-bce-weight", type=float, default=None,
+              help="Weight of a per-pixel BCE on the mask beside the dice (config: loss.mask_bce_weight).  [default: 0, the paper's loss]")
 @click.option("--max-steps", type=int, default=None, help="Stop after this many optimiser steps (time-boxed runs).")
 @click.option("--folds", type=int, default=None, help="K of leave-k-out cross-validation by video (0: no test set).")
 @click.option("--fold", type=int, default=None, help="Which fold is held out (0..K-1).  [default: 0]")
@@ -59,6 +61,9 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
     from magsuture_cli._common import progress_bar
 
     values = read_train_config(config_file) if config_file else {}
+    mask_bce_weight = flags.pop("mask_bce_weight")
+    if mask_bce_weight is not None:
+        values["loss"] = {**dict(values.get("loss") or {}), "mask_bce_weight": mask_bce_weight}
     for key, value in flags.items():
         if value is None or (key == "test_videos" and not value):
             continue

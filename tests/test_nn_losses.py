@@ -110,3 +110,23 @@ def test_shape_mismatch_is_refused():
         bits_bce_loss(torch.zeros(2, 4), torch.zeros(2, 3))
     with pytest.raises(ValueError, match="differ"):
         dice_loss(torch.zeros(2, 1, 4, 4), torch.zeros(2, 1, 4, 5))
+
+
+def test_mask_bce_term_matches_a_hand_computed_pixel_bce():
+    # Two pixels: logit 0 on a needle pixel and logit log(3) on background.
+    # BCE = mean(-log(sigmoid(0)), -log(1 - sigmoid(log 3))) = mean(log 2, log 4) = 1.5 log 2.
+    mask_logits = torch.tensor([[[[0.0, math.log(3.0)]]]])
+    mask_target = torch.tensor([[[[1.0, 0.0]]]])
+    bits_logits, bits_target = torch.zeros(1, 4), torch.zeros(1, 4)
+    plain = needle_loss(mask_logits, bits_logits, mask_target, bits_target)
+    assert plain.mask_bce is None
+    terms = needle_loss(mask_logits, bits_logits, mask_target, bits_target, config=LossConfig(mask_bce_weight=2.0))
+    assert float(terms.mask_bce) == pytest.approx(1.5 * math.log(2.0))
+    assert float(terms.total) == pytest.approx(float(plain.total) + 3.0 * math.log(2.0))
+
+
+def test_negative_loss_weight_is_refused():
+    from magsuture.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="mask_bce_weight"):
+        LossConfig(mask_bce_weight=-1.0)

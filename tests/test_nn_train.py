@@ -80,6 +80,22 @@ def test_training_lowers_the_loss_and_checkpoint_resumes(tmp_path):
     assert after < before - 0.05
 
 
+def test_a_resumed_run_takes_its_own_learning_rate_and_loss(tmp_path):
+    # Training by stages: the second stage may lower the lr and add the mask BCE term.
+    import torch
+
+    from magsuture.nn.losses import LossConfig
+
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=2, per_video=2)
+    cfg = TrainConfig(preset="tiny", epochs=5, batch_size=2, lr=1e-3, max_steps=1, optimizer="adam")
+    train_model(ds, tmp_path / "run", cfg)
+    stage2 = TrainConfig(**{**cfg.__dict__, "max_steps": 2, "lr": 2e-4, "loss": LossConfig(mask_bce_weight=1.0)})
+    assert train_model(ds, tmp_path / "run", stage2, resume=True).steps == 2
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=False)
+    assert [g["lr"] for g in ckpt["optimizer"]["param_groups"]] == [2e-4]
+    assert ckpt["config"]["loss"]["mask_bce_weight"] == 1.0
+
+
 def test_resume_without_checkpoint_is_refused(tmp_path):
     ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
     with pytest.raises(InputError, match="no checkpoint"):

@@ -1,5 +1,9 @@
 """Training losses (paper Sec. III-A): soft dice on the mask plus BCE on the bits, equal weights.
 
+An optional per-pixel BCE on the mask (``mask_bce_weight``, 0 in the paper) gives every pixel a
+gradient of its own: dice alone learns a 2-3 pixel wide needle slowly, because its gradient
+is shared across the whole image and is tiny while the prediction is still diffuse.
+
 All functions take the network's *logits* (:meth:`NeedleNet.forward_logits`), which keeps the
 sigmoid inside numerically stable formulas.
 """
@@ -12,6 +16,8 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
+from magsuture.errors import ConfigError
+
 __all__ = ["LossConfig", "LossTerms", "dice_loss", "bits_bce_loss", "needle_loss"]
 
 
@@ -23,6 +29,8 @@ class LossConfig:
     ----------
     dice_weight, bits_weight : float
         Factors of the dice and BCE terms.
+    mask_bce_weight : float
+        Factor of a per-pixel BCE on the mask logits (0: the paper's loss).
     smooth : float
         Added to the dice numerator and denominator (in pixels): an empty target with an
         empty prediction scores 1 (loss 0) instead of 0/0.
@@ -31,14 +39,21 @@ class LossConfig:
     dice_weight: float = 1.0
     bits_weight: float = 1.0
     smooth: float = 1.0
+    mask_bce_weight: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("dice_weight", "bits_weight", "mask_bce_weight"):
+            if not getattr(self, name) >= 0.0:
+                raise ConfigError(f"loss: {name} must be >= 0, got {getattr(self, name)}")
 
 
 class LossTerms(NamedTuple):
-    """The combined loss and its two parts (scalar tensors; ``total`` carries the gradient)."""
+    """The combined loss and its parts, unweighted (scalar tensors; ``total`` carries the gradient)."""
 
     total: torch.Tensor
     dice: torch.Tensor
     bits: torch.Tensor
+    mask_bce: torch.Tensor | None = None
 
 
 def dice_loss(mask_logits: torch.Tensor, target: torch.Tensor, *, smooth: float = 1.0) -> torch.Tensor:
@@ -100,7 +115,7 @@ def needle_loss(
     config: LossConfig = LossConfig(),
     bits_weight: torch.Tensor | None = None,
 ) -> LossTerms:
-    """The paper's training loss: ``dice_weight * dice + bits_weight * BCE``.
+    """The paper's training loss: ``dice_weight * dice + bits_weight * BCE`` (+ ``mask_bce_weight * mask BCE``).
 
     Parameters
     ----------
@@ -115,4 +130,10 @@ def needle_loss(
     """
     dice = dice_loss(mask_logits, mask_target, smooth=config.smooth)
     bce = bits_bce_loss(bits_logits, bits_target, weight=bits_weight)
-    return LossTerms(config.dice_weight * dice + config.bits_weight * bce, dice.detach(), bce.detach())
+    total = config.dice_weight * dice + config.bits_weight * bce
+    if config.mask_bce_weight == 0.0:
+        return LossTerms(total, dice.detach(), bce.detach())
+    if mask_logits.numel() != mask_target.numel():
+        raise ValueError(f"needle_loss: logits {tuple(mask_logits.shape)} and target {tuple(mask_target.shape)} differ in size")
+    pixel_bce = F.binary_cross_entropy_with_logits(mask_logits.float().reshape(-1), mask_target.float().reshape(-1))
+    return LossTerms(total + config.mask_bce_weight * pixel_bce, dice.detach(), bce.detach(), pixel_bce.detach())

@@ -400,6 +400,8 @@ def train_model(
                 raise InputError(f"{ckpt_path}: was trained with network {ckpt.get('net_config')}, not {net_config.to_dict()}")
             model.load_state_dict(ckpt["model"])
             optimizer.load_state_dict(ckpt["optimizer"])
+            for group in optimizer.param_groups:  # the resumed run's lr wins: a schedule by stages
+                group["lr"] = config.lr
             epoch, step = int(ckpt["epoch"]), int(ckpt["step"])
             rng.bit_generator.state = ckpt["rng"]
             torch.set_rng_state(ckpt["torch_rng"])
@@ -465,7 +467,8 @@ def train_model(
                     images_seen += len(idx)
                     t_train += time.perf_counter() - t0
                     if progress:
-                        progress(1, info=f"epoch {epoch + 1}/{config.epochs} loss {terms.total.item():.3f} (dice {terms.dice.item():.3f}, bce {terms.bits.item():.3f})")
+                        progress(1, info=f"epoch {epoch + 1}/{config.epochs} loss {terms.total.item():.3f} (dice {terms.dice.item():.3f}, bce {terms.bits.item():.3f}"
+                                         + (f", mask bce {terms.mask_bce.item():.3f})" if terms.mask_bce is not None else ")"))
                     if time.monotonic() - last_ckpt > config.checkpoint_every_s:
                         save_checkpoint()
                         last_ckpt = time.monotonic()
