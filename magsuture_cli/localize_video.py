@@ -37,7 +37,10 @@ def _parse_frames(spec: str | None) -> tuple[int, int | None]:
 @click.option("--device", default="auto", help="auto, cpu, cuda, cuda:N.")
 @click.option("--threads", type=int, default=None, help="Inference threads [default: all cores].")
 @click.option("--no-tracking", is_flag=True, help="Raw per-frame poses only (no flip correction or Kalman filter).")
-def command(videos, out, out_dir, dish, model, config_file, frames, resume, overlay, debug_dir, debug_frames, backend, device, threads, no_tracking) -> None:
+@click.option("--batch", "batch_size", type=click.IntRange(1, 256), default=1, show_default=True,
+              help="Frames per network call (same poses up to inference round-off; no gain measured on CPU, meant for a GPU). 1 with --overlay/--debug-dir.")
+def command(videos, out, out_dir, dish, model, config_file, frames, resume, overlay, debug_dir, debug_frames, backend, device, threads, no_tracking,
+            batch_size) -> None:
     """Localize the needle in every frame of VIDEOS and write poses.h5 files.
 
     Pipeline (paper Sec. III): crop and mask the dish, the network's mask and
@@ -106,7 +109,8 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
             ov = Path(overlay) if len(videos) == 1 else Path(overlay) / (vpath.stem + ".overlay.mp4")
         with progress_bar(vpath.name, None) as advance:
             summary = localize_video(vpath, out_path, dish=dish_cal, runner=runner, config=config, start=start, stop=stop, resume=resume,
-                                     overlay=ov, debug_dir=debug_dir, debug_frames=dbg, model_name=str(model_dir), progress=advance)
+                                     overlay=ov, debug_dir=debug_dir, debug_frames=dbg, model_name=str(model_dir), progress=advance,
+                                     batch_size=batch_size)
         rate = summary.frames / max(sum(summary.stage_ms.get("total", [0])) / 1e3, 1e-9)
         fails = ", ".join(f"{k} {v}" for k, v in sorted(summary.status_counts.items()) if k != "OK")
         click.echo(f"{vpath.name}: {summary.detected}/{summary.frames} frames detected ({fails or 'no failures'}), "

@@ -56,6 +56,17 @@ def test_frame_range_and_resume(setup, monkeypatch):
     assert read_poses(d / "r.h5")["frame"].tolist() == list(range(sim.n_frames))
 
 
+def test_batched_inference_writes_every_frame_once(setup, monkeypatch):
+    d, sim = setup
+    monkeypatch.setenv("MSX_CACHE_DIR", str(d / "cache"))
+    args = ("localize-video", sim.video, "--dish", d / "dish.yaml", "--model", d / "model", "--backend", "torch")
+    assert run(*args, "--out", d / "b1.h5") == 0
+    assert run(*args, "--out", d / "b4.h5", "--batch", "4") == 0
+    one, four = read_poses(d / "b1.h5"), read_poses(d / "b4.h5")
+    assert four["frame"].tolist() == list(range(sim.n_frames))
+    np.testing.assert_allclose(four["bits"], one["bits"], atol=1e-4)
+
+
 def test_several_videos_and_automatic_dish(setup, monkeypatch, capsys):
     d, sim = setup
     monkeypatch.setenv("MSX_CACHE_DIR", str(d / "cache"))

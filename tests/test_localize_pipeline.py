@@ -180,6 +180,45 @@ def test_bias_map_removes_a_static_edge_so_the_hidden_needle_wins():
     assert np.all(errors[:10] < 0.3) and np.all(errors[10:] > 10.0)
 
 
+class BatchScriptedRunner(ScriptedRunner):
+    """Like ScriptedRunner, one scripted frame per batch row."""
+
+    def __call__(self, batch):
+        self.shapes.append((batch.shape, batch.dtype))
+        outs = [self.script(self.calls + j) for j in range(len(batch))]
+        self.calls += len(batch)
+        return np.stack([m for m, _ in outs]), np.stack([b for _, b in outs])
+
+
+def test_batched_frames_give_the_same_poses_as_one_at_a_time():
+    # The bias map and the track are applied in order after the batch's inference.
+    frame = np.zeros((1024, 1280, 3), np.uint8)
+    one = Localizer(DISH, ScriptedRunner(lambda k: edge_scenario(k)[:2]), LocalizerConfig(), rng=np.random.default_rng(0))
+    singles = [one.process(frame, k, k / 60.0) for k in range(30)]
+    runner = BatchScriptedRunner(lambda k: edge_scenario(k)[:2])
+    batched = Localizer(DISH, runner, LocalizerConfig(), rng=np.random.default_rng(0))
+    results = []
+    for k0 in range(0, 30, 7):
+        results += batched.process_batch([(frame, k, k / 60.0) for k in range(k0, min(k0 + 7, 30))])
+    assert [sh[0][0] for sh in runner.shapes] == [7, 7, 7, 7, 2]
+    for a, b in zip(singles, results):
+        assert a.frame_index == b.frame_index and a.raw.status == b.raw.status and a.track_status == b.track_status
+        np.testing.assert_array_equal(a.raw.center_mm, b.raw.center_mm)
+        np.testing.assert_array_equal(a.pose.center_mm, b.pose.center_mm)
+    assert np.all(batched.bias.values == one.bias.values)
+
+
+def test_a_bad_frame_in_a_batch_is_a_value_and_the_others_run():
+    center, theta = np.array([3.0, 7.0]), 0.5
+    mask = draw_needle(empty(), center, theta)
+    runner = BatchScriptedRunner(lambda k: (mask, bits_for(theta)))
+    loc = Localizer(DISH, runner, LocalizerConfig(), rng=np.random.default_rng(0))
+    frame = np.full((1024, 1280, 3), 128, np.uint8)
+    out = loc.process_batch([(frame, 0, 0.0), (None, 1, 1 / 60), (frame, 2, 2 / 60)])
+    assert [r.raw.status for r in out] == [Status.OK, Status.FRAME_ERROR, Status.OK]
+    assert runner.shapes == [((2, 3, S, S), np.float32)]
+
+
 def test_localizer_reports_frame_pixels_timings_and_rows():
     center, theta = np.array([3.0, 7.0]), math.radians(-150.0)
     mask = draw_needle(empty(), center, theta)

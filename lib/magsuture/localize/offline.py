@@ -59,6 +59,18 @@ class _RecordingRunner:
         return mask, bits
 
 
+def _chunks(items, n: int):
+    """Lists of up to ``n`` consecutive items of an iterable."""
+    chunk = []
+    for item in items:
+        chunk.append(item)
+        if len(chunk) == n:
+            yield chunk
+            chunk = []
+    if chunk:
+        yield chunk
+
+
 def localize_video(
     video: os.PathLike | str,
     out: os.PathLike | str,
@@ -75,6 +87,7 @@ def localize_video(
     model_name: str = "",
     rng: np.random.Generator | None = None,
     progress: Callable[..., None] | None = None,
+    batch_size: int = 1,
 ) -> OfflineSummary:
     """Localize frames ``start <= i < stop`` of ``video`` and stream them to ``out``.
 
@@ -93,6 +106,9 @@ def localize_video(
         Write an annotated video of the processed frames.
     debug_dir, debug_frames : optional
         Save every stage's image of the chosen frames as PNGs.
+    batch_size : int
+        Frames per network call (the poses are the same; with an overlay or
+        debug images, 1).
 
     Raises
     ------
@@ -133,27 +149,28 @@ def localize_video(
         progress(0, total=max(total, 0) if info.n_frames > 0 or stop else None)
     try:
         frames = prefetch(source)
-        for frame in frames:
-            result = localizer.process(frame.image, frame.index, frame.time_s)
-            writer.write(**result.as_row())
-            summary.frames += 1
-            summary.detected += int(result.raw.detected)
-            name = Status(result.raw.status).name
-            summary.status_counts[name] = summary.status_counts.get(name, 0) + 1
-            for k, v in result.timings_ms.items():
-                summary.stage_ms.setdefault(k, []).append(v)
-            if overlay_writer is not None:
-                overlay_writer.write(draw_overlay(frame.image, result, localizer.geometry, localizer.last_analysis))
-            if debug_path is not None and (debug_frames is None or frame.index in debug_frames):
-                debug_path.mkdir(parents=True, exist_ok=True)
-                rgb = localizer.preprocessor(frame.image).rgb
-                mask = None if recorder.last_mask is None else np.asarray(recorder.last_mask)[0]
-                bias = None if localizer.bias is None else localizer.bias.values
-                for stage, img in debug_images(rgb, mask, localizer.last_analysis, bias).items():
-                    cv2.imwrite(str(debug_path / f"frame{frame.index:06d}_{stage}.png"), img)
-                cv2.imwrite(str(debug_path / f"frame{frame.index:06d}_7_overlay.png"), draw_overlay(frame.image, result, localizer.geometry, localizer.last_analysis))
-            if progress:
-                progress(1, info=f"{summary.detected}/{summary.frames} detected")
+        batch = 1 if (overlay_writer is not None or debug_path is not None) else max(1, int(batch_size))
+        for chunk in _chunks(frames, batch):
+            for frame, result in zip(chunk, localizer.process_batch([(f.image, f.index, f.time_s) for f in chunk])):
+                writer.write(**result.as_row())
+                summary.frames += 1
+                summary.detected += int(result.raw.detected)
+                name = Status(result.raw.status).name
+                summary.status_counts[name] = summary.status_counts.get(name, 0) + 1
+                for k, v in result.timings_ms.items():
+                    summary.stage_ms.setdefault(k, []).append(v)
+                if overlay_writer is not None:
+                    overlay_writer.write(draw_overlay(frame.image, result, localizer.geometry, localizer.last_analysis))
+                if debug_path is not None and (debug_frames is None or frame.index in debug_frames):
+                    debug_path.mkdir(parents=True, exist_ok=True)
+                    rgb = localizer.preprocessor(frame.image).rgb
+                    mask = None if recorder.last_mask is None else np.asarray(recorder.last_mask)[0]
+                    bias = None if localizer.bias is None else localizer.bias.values
+                    for stage, img in debug_images(rgb, mask, localizer.last_analysis, bias).items():
+                        cv2.imwrite(str(debug_path / f"frame{frame.index:06d}_{stage}.png"), img)
+                    cv2.imwrite(str(debug_path / f"frame{frame.index:06d}_7_overlay.png"), draw_overlay(frame.image, result, localizer.geometry, localizer.last_analysis))
+                if progress:
+                    progress(1, info=f"{summary.detected}/{summary.frames} detected")
     finally:
         if "frames" in locals():
             frames.close()  # stop the decoding thread before the decoder is released

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -374,22 +374,63 @@ class Localizer:
         -------
         LocalizationResult
         """
+        return self.process_batch([(frame_bgr, frame_index, time_s)])[0]
+
+    def process_batch(self, frames: Sequence[tuple[np.ndarray, int, float]]) -> list[LocalizationResult]:
+        """Localize several consecutive frames, the network running once on all of them.
+
+        The result is the same as :meth:`process` frame by frame (the network does
+        not see the bias map or the track; those are applied in order afterwards);
+        offline, one batched inference is cheaper than several single ones.
+
+        Parameters
+        ----------
+        frames : sequence of (frame_bgr, frame_index, time_s)
+            In time order.
+
+        Returns
+        -------
+        list of LocalizationResult
+            ``timings_ms["network"]`` is the batch's inference time shared equally.
+        """
         clock = time.perf_counter
-        t0 = clock()
-        timings: dict[str, float] = {k: 0.0 for k in STAGE_NAMES}
-        try:
-            pre = self.preprocessor(frame_bgr)
-        except InputError as exc:
-            raw = PoseEstimate.failure(Status.FRAME_ERROR, str(exc))
+        timings = [{k: 0.0 for k in STAGE_NAMES} for _ in frames]
+        pres: list[Any] = []
+        failures: list[PoseEstimate | None] = []
+        for i, (frame_bgr, _, _) in enumerate(frames):
+            t0 = clock()
+            try:
+                pres.append(self.preprocessor(frame_bgr))
+                failures.append(None)
+            except InputError as exc:
+                pres.append(None)
+                failures.append(PoseEstimate.failure(Status.FRAME_ERROR, str(exc)))
+            timings[i]["preprocess"] = (clock() - t0) * 1e3
+        good = [i for i, pre in enumerate(pres) if pre is not None]
+        outputs: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        if good:
+            t1 = clock()
+            batch = pres[good[0]].batch if len(good) == 1 else np.concatenate([pres[i].batch for i in good])
+            mask_prob, bits = self.runner(batch)
+            share = (clock() - t1) * 1e3 / len(good)
+            for j, i in enumerate(good):
+                outputs[i] = (mask_prob[j : j + 1], bits[j : j + 1])
+                timings[i]["network"] = share
+        results = []
+        for i, (_, frame_index, time_s) in enumerate(frames):
+            results.append(self._finish(failures[i], outputs.get(i), int(frame_index), float(time_s), timings[i]))
+        return results
+
+    def _finish(
+        self, failure: PoseEstimate | None, output: tuple[np.ndarray, np.ndarray] | None, frame_index: int, time_s: float, timings: dict[str, float]
+    ) -> LocalizationResult:
+        """Post-process one frame's network output (mask analysis, bias update, tracking), in time order."""
+        clock = time.perf_counter
+        if output is None:
+            raw = failure if failure is not None else PoseEstimate.failure(Status.FRAME_ERROR, "no network output")
             self.last_analysis = None
-            pre = None
-        t1 = clock()
-        timings["preprocess"] = (t1 - t0) * 1e3
-        if pre is not None:
-            mask_prob, bits = self.runner(pre.batch)
-            t2 = clock()
-            timings["network"] = (t2 - t1) * 1e3
-            analysis = analyse_mask(mask_prob, bits, self.geometry, self.config, bias=self.bias, rng=self.rng)
+        else:
+            analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng)
             self.last_analysis = analysis
             raw = analysis.estimate
             timings.update(raw.timings_ms)
@@ -403,9 +444,9 @@ class Localizer:
             filtered, track_status, flipped = out.pose, out.status, out.flipped
         else:
             filtered, track_status, flipped = raw, TrackStatus.OFF, False
-        t5 = clock()
-        timings["tracking"] = (t5 - t4) * 1e3
-        timings["total"] = (t5 - t0) * 1e3
+        timings["tracking"] = (clock() - t4) * 1e3
+        # The frame's share of the wall time: its own stages plus its share of the batch's inference.
+        timings["total"] = sum(v for k, v in timings.items() if k != "total")
         if not raw.detected:
             log.debug("frame %d: %s (%s)", frame_index, raw.status.name, raw.reason)
         return LocalizationResult(
