@@ -37,10 +37,12 @@ def _parse_frames(spec: str | None) -> tuple[int, int | None]:
 @click.option("--device", default="auto", help="auto, cpu, cuda, cuda:N.")
 @click.option("--threads", type=int, default=None, help="Inference threads [default: all cores].")
 @click.option("--no-tracking", is_flag=True, help="Raw per-frame poses only (no flip correction or Kalman filter).")
+@click.option("--roi", "roi_px", type=int, default=None,
+              help="Region of interest: once the needle is tracked, run the network on a ROI x ROI window (network pixels, a multiple of 32) around it; the whole dish when it is lost.")
 @click.option("--batch", "batch_size", type=click.IntRange(1, 256), default=1, show_default=True,
               help="Frames per network call (same poses up to inference round-off; no gain measured on CPU, meant for a GPU). 1 with --overlay/--debug-dir.")
 def command(videos, out, out_dir, dish, model, config_file, frames, resume, overlay, debug_dir, debug_frames, backend, device, threads, no_tracking,
-            batch_size) -> None:
+            batch_size, roi_px) -> None:
     """Localize the needle in every frame of VIDEOS and write poses.h5 files.
 
     Pipeline (paper Sec. III): crop and mask the dish, the network's mask and
@@ -82,10 +84,15 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     settings.setdefault("input_size", card.input_size[0])
     if no_tracking:
         settings["tracking"] = False
+    if roi_px is not None:
+        settings["roi_px"] = roi_px
     config = LocalizerConfig.from_mapping(settings, source=config_file or "options")
     if config.input_size != card.input_size[0]:
         raise InputError(f"input_size {config.input_size} does not match the model's {card.input_size[0]} ({model_dir})")
     runner = make_runner(model_dir, backend=backend, threads=threads, device=device)
+    roi_runner = None
+    if config.roi_px is not None:
+        roi_runner = make_runner(model_dir, backend=backend, threads=threads, device=device, input_size=(config.roi_px, config.roi_px))
     click.echo(f"model {model_dir.name} ({card.parameters:,} parameters, {card.input_size[0]} px) on {getattr(runner, 'description', type(runner).__name__)}", err=True)
     dbg = None if debug_frames == "all" else {int(x) for x in debug_frames.split(",") if x.strip()}
     for video in videos:
@@ -110,8 +117,9 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
         with progress_bar(vpath.name, None) as advance:
             summary = localize_video(vpath, out_path, dish=dish_cal, runner=runner, config=config, start=start, stop=stop, resume=resume,
                                      overlay=ov, debug_dir=debug_dir, debug_frames=dbg, model_name=str(model_dir), progress=advance,
-                                     batch_size=batch_size)
+                                     batch_size=batch_size, roi_runner=roi_runner)
         rate = summary.frames / max(sum(summary.stage_ms.get("total", [0])) / 1e3, 1e-9)
         fails = ", ".join(f"{k} {v}" for k, v in sorted(summary.status_counts.items()) if k != "OK")
         click.echo(f"{vpath.name}: {summary.detected}/{summary.frames} frames detected ({fails or 'no failures'}), "
-                   f"{rate:.1f} frames/s in the localizer -> {out_path}")
+                   f"{rate:.1f} frames/s in the localizer"
+                   + (f", {summary.roi_frames} from the region of interest" if config.roi_px else "") + f" -> {out_path}")

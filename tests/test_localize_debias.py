@@ -79,3 +79,17 @@ def test_refusals():
         bias.apply(np.zeros((5, 4), bool))
     with pytest.raises(InputError, match="used_pixels"):
         bias.update(np.zeros((4, 4), bool), np.zeros((3, 3), int))
+
+
+def test_an_update_inside_a_region_leaves_the_rest_unchanged():
+    bias = BiasMap((6, 6), alpha=0.5, threshold=0.1)
+    edge = np.zeros((6, 6), bool)
+    edge[:, 0] = True  # a static false positive in column 0
+    bias.update(edge, np.zeros((6, 6), bool))
+    assert bias.values[0, 0] == 0.5
+    # A frame that looked only at columns 2..5 must not fade column 0 as if it were clean.
+    bias.update(np.zeros((6, 6), bool), np.zeros((6, 6), bool), region=(slice(0, 6), slice(2, 6)))
+    assert bias.values[0, 0] == 0.5
+    edge[:, 3] = True
+    bias.update(edge, np.zeros((6, 6), bool), region=(slice(0, 6), slice(2, 6)))
+    assert bias.values[0, 3] == 0.5 and bias.values[0, 0] == 0.5 and bias.values[0, 2] == 0.0

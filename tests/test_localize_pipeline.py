@@ -219,6 +219,48 @@ def test_a_bad_frame_in_a_batch_is_a_value_and_the_others_run():
     assert runner.shapes == [((2, 3, S, S), np.float32)]
 
 
+class WindowRunner:
+    """A fake network over a planted full-input mask that answers for the window the localizer asks."""
+
+    def __init__(self, script):
+        self.script, self.k, self.loc, self.sizes = script, 0, None, []
+
+    def __call__(self, batch):
+        mask, bits = self.script(self.k)
+        self.sizes.append(batch.shape[2])
+        if batch.shape[2] != S:
+            rows, cols = self.loc.roi_window()
+            mask = mask[rows, cols]
+        return mask[None], bits[None]
+
+
+def moving_needle(k):
+    center = np.array([-10.0 + 0.5 * k, 4.0 - 0.2 * k]) if k < 12 else np.array([15.0, -12.0])  # jumps at 12
+    theta = math.radians(20.0 + 2 * k)
+    return draw_needle(empty(), center, theta), bits_for(theta), center
+
+
+def test_region_of_interest_follows_the_needle_and_falls_back_to_the_whole_dish():
+    frame = np.zeros((1024, 1280, 3), np.uint8)
+    runner = WindowRunner(lambda k: moving_needle(k)[:2])
+    loc = Localizer(DISH, runner, LocalizerConfig(roi_px=256, tracking=False), rng=np.random.default_rng(0))
+    runner.loc = loc
+    full = Localizer(DISH, ScriptedRunner(lambda k: moving_needle(k)[:2]), LocalizerConfig(tracking=False), rng=np.random.default_rng(0))
+    for k in range(16):
+        runner.k = k
+        res = loc.process(frame, k, k / 60.0)
+        ref = full.process(frame, k, k / 60.0)
+        assert res.raw.status == Status.OK
+        assert np.linalg.norm(res.raw.center_mm - moving_needle(k)[2]) < 0.2
+        np.testing.assert_allclose(res.raw.center_mm, ref.raw.center_mm, atol=0.05)
+    # Frame 0: the whole dish; 1-11 the window; 12 the needle jumped half out of it: the whole dish; then windows again.
+    assert runner.sizes[:14] == [S] + [256] * 12 + [S] and runner.sizes[14:] == [256, 256, 256]
+    assert loc.roi_frames == 14
+    assert loc.roi_window() is not None and loc.roi_window()[0].stop - loc.roi_window()[0].start == 256
+    with pytest.raises(ConfigError, match="roi_px"):
+        LocalizerConfig(roi_px=100)
+
+
 def test_localizer_reports_frame_pixels_timings_and_rows():
     center, theta = np.array([3.0, 7.0]), math.radians(-150.0)
     mask = draw_needle(empty(), center, theta)

@@ -39,6 +39,12 @@ class LocalizerConfig:
     ----------
     input_size : int
         Network input side (paper: 512).
+    roi_px : int or None
+        Region of interest: once a needle is tracked, run the network only on a
+        ``roi_px`` square window of the network input centred on it (same scale,
+        so the same model; a multiple of 32 that holds the needle and its motion
+        between frames), back to the whole dish when the window finds nothing or
+        the track is lost. None: always the whole dish (the paper).
     crop_px : int or None
         Crop side in frame pixels; None = dish diameter plus ``crop_margin``
         (paper: 1024 for a dish of radius ~512 px).
@@ -99,6 +105,7 @@ class LocalizerConfig:
     """
 
     input_size: int = 512
+    roi_px: int | None = None
     crop_px: int | None = None
     crop_margin: float = DEFAULT_CROP_MARGIN
     mask_threshold: float = 0.5
@@ -145,6 +152,8 @@ class LocalizerConfig:
 
         if int(self.input_size) < 16:
             raise bad("input_size", "an integer of at least 16 pixels")
+        if self.roi_px is not None and (int(self.roi_px) % 32 or not 32 <= int(self.roi_px) < int(self.input_size)):
+            raise bad("roi_px", f"a multiple of 32 below input_size ({self.input_size}), or null")
         if self.crop_px is not None and int(self.crop_px) < 1:
             raise bad("crop_px", "a positive number of frame pixels or null")
         for name in ("mask_threshold", "visibility_threshold", "debias_threshold"):

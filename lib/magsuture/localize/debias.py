@@ -103,7 +103,7 @@ class BiasMap:
         np.logical_and(mask, self._keep, out=target)
         return target
 
-    def update(self, mask: np.ndarray, used_pixels: np.ndarray) -> None:
+    def update(self, mask: np.ndarray, used_pixels: np.ndarray, region: tuple[slice, slice] | None = None) -> None:
         """Fold one frame in: pixels of ``mask`` not in ``used_pixels`` count as false positives.
 
         Parameters
@@ -114,6 +114,9 @@ class BiasMap:
         used_pixels : numpy.ndarray
             The pixels of the detected needle: a bool array of shape (S, S), or
             integer ``(u, v)`` coordinates of shape (N, 2).
+        region : (slice, slice), optional
+            Rows and columns the network saw this frame (a region of interest): the
+            bias elsewhere is left as it was, not faded as if the pixels were clean.
         """
         mask = self._check(mask)
         used = np.asarray(used_pixels)
@@ -128,8 +131,13 @@ class BiasMap:
                 uv = used.astype(np.intp, copy=False)
                 ok = (uv[:, 0] >= 0) & (uv[:, 0] < self.shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < self.shape[0])
                 used_mask[uv[ok, 1], uv[ok, 0]] = True
+        if region is not None:
+            bias, false = self._bias[region], self._false[region]
+            mask, used_mask = mask[region], used_mask[region]
+        else:
+            bias, false = self._bias, self._false
         # For booleans, mask > used is mask & ~used without a temporary.
-        np.greater(mask, used_mask, out=self._false)
-        np.multiply(self._bias, np.float32(1.0 - self.alpha), out=self._bias)
-        np.add(self._bias, np.float32(self.alpha), out=self._bias, where=self._false)
+        np.greater(mask, used_mask, out=false)
+        np.multiply(bias, np.float32(1.0 - self.alpha), out=bias)
+        np.add(bias, np.float32(self.alpha), out=bias, where=false)
         self.n_updates += 1

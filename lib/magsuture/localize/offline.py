@@ -39,6 +39,7 @@ class OfflineSummary:
     frames: int = 0
     detected: int = 0
     resumed_from: int = 0
+    roi_frames: int = 0
     status_counts: dict[str, int] = field(default_factory=dict)
     stage_ms: dict[str, list[float]] = field(default_factory=dict)
 
@@ -88,6 +89,7 @@ def localize_video(
     rng: np.random.Generator | None = None,
     progress: Callable[..., None] | None = None,
     batch_size: int = 1,
+    roi_runner: Callable | None = None,
 ) -> OfflineSummary:
     """Localize frames ``start <= i < stop`` of ``video`` and stream them to ``out``.
 
@@ -109,6 +111,8 @@ def localize_video(
     batch_size : int
         Frames per network call (the poses are the same; with an overlay or
         debug images, 1).
+    roi_runner : callable, optional
+        The network for ``config.roi_px`` windows (see :class:`~magsuture.localize.pipeline.Localizer`).
 
     Raises
     ------
@@ -135,7 +139,7 @@ def localize_video(
     source.start, source.stop = start, stop
     summary = OfflineSummary(resumed_from=start if previous is not None else 0)
     recorder = _RecordingRunner(runner)
-    localizer = Localizer(dish, recorder, config, rng=rng or np.random.default_rng(0))
+    localizer = Localizer(dish, recorder, config, rng=rng or np.random.default_rng(0), roi_runner=roi_runner)
     attrs = {
         "video": str(video), "n_frames_video": info.n_frames, "fps": info.fps, "frame_width": info.width, "frame_height": info.height,
         "dish_center_px": list(dish.center_px), "dish_radius_px": dish.radius_px, "dish_diameter_mm": dish.diameter_mm,
@@ -171,6 +175,7 @@ def localize_video(
                     cv2.imwrite(str(debug_path / f"frame{frame.index:06d}_7_overlay.png"), draw_overlay(frame.image, result, localizer.geometry, localizer.last_analysis))
                 if progress:
                     progress(1, info=f"{summary.detected}/{summary.frames} detected")
+        summary.roi_frames = localizer.roi_frames
     finally:
         if "frames" in locals():
             frames.close()  # stop the decoding thread before the decoder is released

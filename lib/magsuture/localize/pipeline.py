@@ -322,6 +322,9 @@ class Localizer:
     config : LocalizerConfig
     rng : numpy.random.Generator
         For RANSAC.
+    roi_runner : callable, optional
+        The network for ``config.roi_px`` windows, when ``runner`` takes one input
+        size only (an ONNX export); default ``runner``.
 
     Notes
     -----
@@ -330,10 +333,17 @@ class Localizer:
     """
 
     def __init__(
-        self, dish: DishCalibration, runner: Runner, config: LocalizerConfig = LocalizerConfig(), *, rng: np.random.Generator
+        self,
+        dish: DishCalibration,
+        runner: Runner,
+        config: LocalizerConfig = LocalizerConfig(),
+        *,
+        rng: np.random.Generator,
+        roi_runner: Runner | None = None,
     ) -> None:
         self.dish = dish
         self.runner = runner
+        self.roi_runner = roi_runner if roi_runner is not None else runner
         self.config = config
         self.rng = rng
         self.preprocessor = Preprocessor(dish, config.input_size, config.crop_px, crop_margin=config.crop_margin)
@@ -345,6 +355,9 @@ class Localizer:
             else None
         )
         self.last_analysis: MaskAnalysis | None = None
+        self._roi_center_net: np.ndarray | None = None
+        self.roi_frames = 0
+        """Frames whose pose came from the region of interest (not the whole dish)."""
 
     @property
     def geometry(self) -> NetGeometry:
@@ -357,6 +370,8 @@ class Localizer:
         if self.tracker is not None:
             self.tracker.reset()
         self.last_analysis = None
+        self._roi_center_net = None
+        self.roi_frames = 0
 
     def process(self, frame_bgr: np.ndarray, frame_index: int, time_s: float) -> LocalizationResult:
         """Localize the needle in one frame.
@@ -393,6 +408,9 @@ class Localizer:
         list of LocalizationResult
             ``timings_ms["network"]`` is the batch's inference time shared equally.
         """
+        if self.config.roi_px is not None:
+            # Each window is placed from the previous frame's track: one frame at a time.
+            return [self._process_roi(*frame) for frame in frames]
         clock = time.perf_counter
         timings = [{k: 0.0 for k in STAGE_NAMES} for _ in frames]
         pres: list[Any] = []
@@ -421,34 +439,45 @@ class Localizer:
             results.append(self._finish(failures[i], outputs.get(i), int(frame_index), float(time_s), timings[i]))
         return results
 
+    def _analyse(self, output: tuple[np.ndarray, np.ndarray], timings: dict[str, float], region: tuple[slice, slice] | None = None) -> PoseEstimate:
+        """Mask analysis of one network output, then the bias update (inside ``region`` only)."""
+        analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng)
+        self.last_analysis = analysis
+        raw = analysis.estimate
+        for key, value in raw.timings_ms.items():  # added: a region of interest may analyse twice
+            timings[key] = timings.get(key, 0.0) + value
+        if self.bias is not None and raw.status == Status.OK and analysis.used_pixels is not None:
+            t3 = time.perf_counter()
+            self.bias.update(analysis.mask, analysis.used_pixels, region=region)
+            timings["debias"] += (time.perf_counter() - t3) * 1e3
+        return raw
+
     def _finish(
         self, failure: PoseEstimate | None, output: tuple[np.ndarray, np.ndarray] | None, frame_index: int, time_s: float, timings: dict[str, float]
     ) -> LocalizationResult:
         """Post-process one frame's network output (mask analysis, bias update, tracking), in time order."""
-        clock = time.perf_counter
         if output is None:
             raw = failure if failure is not None else PoseEstimate.failure(Status.FRAME_ERROR, "no network output")
             self.last_analysis = None
         else:
-            analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng)
-            self.last_analysis = analysis
-            raw = analysis.estimate
-            timings.update(raw.timings_ms)
-            if self.bias is not None and raw.status == Status.OK and analysis.used_pixels is not None:
-                t3 = clock()
-                self.bias.update(analysis.mask, analysis.used_pixels)
-                timings["debias"] += (clock() - t3) * 1e3
-        t4 = clock()
+            raw = self._analyse(output, timings)
+        return self._track(raw, frame_index, time_s, timings)
+
+    def _track(self, raw: PoseEstimate, frame_index: int, time_s: float, timings: dict[str, float]) -> LocalizationResult:
+        """The tracker's step on a frame's raw pose; remembers where the next region of interest goes."""
+        t4 = time.perf_counter()
         if self.tracker is not None:
             out = self.tracker.update(raw, time_s)
             filtered, track_status, flipped = out.pose, out.status, out.flipped
         else:
             filtered, track_status, flipped = raw, TrackStatus.OFF, False
-        timings["tracking"] = (clock() - t4) * 1e3
+        timings["tracking"] = (time.perf_counter() - t4) * 1e3
         # The frame's share of the wall time: its own stages plus its share of the batch's inference.
         timings["total"] = sum(v for k, v in timings.items() if k != "total")
         if not raw.detected:
             log.debug("frame %d: %s (%s)", frame_index, raw.status.name, raw.reason)
+        follow = filtered if (filtered is not None and filtered.detected and track_status != TrackStatus.LOST) else None
+        self._roi_center_net = None if follow is None else self.geometry.frame_to_net(np.asarray(follow.center_px, dtype=float))
         return LocalizationResult(
             frame_index=int(frame_index),
             time_s=float(time_s),
@@ -458,3 +487,65 @@ class Localizer:
             flip_corrected=flipped,
             timings_ms=timings,
         )
+
+    def roi_window(self) -> tuple[slice, slice] | None:
+        """Rows and columns (network-input pixels) of the next frame's region of interest, or None.
+
+        A ``roi_px`` square centred on the tracked needle, shifted to lie inside the
+        input; None before a needle is tracked, after a lost track, or without ``roi_px``.
+        """
+        r = self.config.roi_px
+        if r is None or self._roi_center_net is None or not np.all(np.isfinite(self._roi_center_net)):
+            return None
+        s = int(self.config.input_size)
+        u, v = (float(x) for x in self._roi_center_net)
+        c0 = int(np.clip(round(u - r / 2), 0, s - r))
+        r0 = int(np.clip(round(v - r / 2), 0, s - r))
+        return slice(r0, r0 + r), slice(c0, c0 + r)
+
+    def _cut_by_window(self, window: tuple[slice, slice]) -> bool:
+        """Whether the last analysis's visible ends touch an edge of the window that is not the input's."""
+        ends = None if self.last_analysis is None else self.last_analysis.ends_net
+        if ends is None:
+            return False
+        s = int(self.config.input_size)
+        near = 2.0 * max(1.0, self.geometry.length_mm_to_net_px(self.config.needle_diameter_mm))
+        rows, cols = window
+        for lo, hi, coord in ((cols.start, cols.stop, ends[:, 0]), (rows.start, rows.stop, ends[:, 1])):
+            if lo > 0 and np.any(coord < lo + near):
+                return True
+            if hi < s and np.any(coord > hi - 1 - near):
+                return True
+        return False
+
+    def _process_roi(self, frame_bgr: np.ndarray, frame_index: int, time_s: float) -> LocalizationResult:
+        """One frame with the region of interest: the window around the track, else the whole dish."""
+        clock = time.perf_counter
+        timings = {k: 0.0 for k in STAGE_NAMES}
+        t0 = clock()
+        try:
+            pre = self.preprocessor(frame_bgr)
+        except InputError as exc:
+            timings["preprocess"] = (clock() - t0) * 1e3
+            self.last_analysis = None
+            return self._track(PoseEstimate.failure(Status.FRAME_ERROR, str(exc)), int(frame_index), float(time_s), timings)
+        t1 = clock()
+        timings["preprocess"] = (t1 - t0) * 1e3
+        window = self.roi_window()
+        if window is not None:
+            rows, cols = window
+            mask_roi, bits = self.roi_runner(np.ascontiguousarray(pre.batch[:, :, rows, cols]))
+            s = int(self.config.input_size)
+            mask = np.zeros((1, s, s), dtype=np.float32)
+            mask[0, rows, cols] = np.asarray(mask_roi).reshape(rows.stop - rows.start, cols.stop - cols.start)
+            timings["network"] = (clock() - t1) * 1e3
+            raw = self._analyse((mask, bits), timings, region=window)
+            if raw.detected and not self._cut_by_window(window):
+                self.roi_frames += 1
+                return self._track(raw, int(frame_index), float(time_s), timings)
+            # Nothing in the window, or a needle running out of it: look at the whole dish.
+        t2 = clock()
+        output = self.runner(pre.batch)
+        timings["network"] += (clock() - t2) * 1e3
+        raw = self._analyse(output, timings)
+        return self._track(raw, int(frame_index), float(time_s), timings)

@@ -297,10 +297,10 @@ def default_cache_dir() -> Path:
     return Path(base) / "msx"
 
 
-def _onnx_for(model_dir: Path, *, cache_dir: Path | None) -> Path:
-    """An ONNX export of the model directory's weights: shipped, cached, or made now."""
+def _onnx_for(model_dir: Path, *, cache_dir: Path | None, input_size: tuple[int, int] | None = None) -> Path:
+    """An ONNX export of the model directory's weights at an input size (default the card's): shipped, cached, or made now."""
     card = read_model_card(model_dir)
-    h, w = card.input_size
+    h, w = card.input_size if input_size is None else (int(input_size[0]), int(input_size[1]))
     want = {"msx_weights_sha256": card.weights_sha256, "msx_input_size": f"{h}x{w}"}
     shipped = model_dir / "model.onnx"
     if shipped.is_file():
@@ -333,6 +333,7 @@ def make_runner(
     channels_last: bool = False,
     bf16: bool = False,
     cache_dir: os.PathLike | str | None = None,
+    input_size: tuple[int, int] | None = None,
 ) -> OnnxRunner | TorchRunner:
     """The inference runner for a model directory.
 
@@ -351,6 +352,9 @@ def make_runner(
     cache_dir : path-like, optional
         Where the ONNX export is kept (default :func:`default_cache_dir`); a ``model.onnx`` in
         the model directory with matching metadata is used as is.
+    input_size : (H, W), optional
+        The input an ONNX export is made for (default the model card's; e.g. a region of
+        interest). The torch backend takes any multiple of 32.
     """
     if backend not in ("auto", "torch", "onnx"):
         raise InputError(f"backend '{backend}' is not one of auto, torch, onnx")
@@ -370,7 +374,7 @@ def make_runner(
     if backend == "onnx":
         if channels_last or bf16:
             raise InputError("channels_last and bf16 are options of the torch backend, not of onnx")
-        path = _onnx_for(model_dir, cache_dir=Path(cache_dir) if cache_dir else None)
+        path = _onnx_for(model_dir, cache_dir=Path(cache_dir) if cache_dir else None, input_size=input_size)
         runner: OnnxRunner | TorchRunner = OnnxRunner(path, threads=threads, device=str(dev))
     else:
         model = load_model(model_dir, device=str(dev))
