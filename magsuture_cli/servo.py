@@ -39,7 +39,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
 @click.option("--stale-timeout", "stale_timeout_s", type=float, default=0.5, help="Zero the coils after this long without a trusted localization, s.")
 @click.option("--polarity-check/--no-polarity-check", default=True,
-              help="Judge which end is the tip from the needle's response to the currents, and reverse a swapped track (the paper trusts the network's bits).")
+              help="Judge which end is the tip from the needle's response to the currents and reverse a swapped track; stop when the localized pose does not respond at all (the paper trusts the network).")
 @click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,

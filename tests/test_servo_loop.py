@@ -155,6 +155,21 @@ def test_the_start_prior_names_the_end_at_the_paths_start_the_tip(tmp_path):
     assert log.events["t_s"][codes.index(int(Status.POLARITY_REVERSED))] == 0.0
 
 
+class _StaticLookAlike(GroundTruthSensor):
+    """A localizer locked on a still edge 15 mm from the needle."""
+
+    def measure(self, frame, t_s):
+        return Measurement(np.array([-4.0, 14.0]), 0.3, True)
+
+
+def test_a_localization_that_does_not_move_with_the_currents_stops_the_loop(tmp_path):
+    result, log, driver, _ = _run(tmp_path, sensor=_StaticLookAlike(), safety=SafetyConfig(max_tracking_error_mm=40.0), plant=PlantConfig())
+    assert result.code == Status.LOCALIZATION_UNRESPONSIVE and "does not move with the currents" in result.reason
+    assert 0.5 < result.t_s < 4.0
+    _assert_zeroed_last(log, Status.LOCALIZATION_UNRESPONSIVE)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
 class _FlipsEveryOtherFrame(GroundTruthSensor):
     def measure(self, frame, t_s):
         m = super().measure(frame, t_s)

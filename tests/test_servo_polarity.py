@@ -76,3 +76,16 @@ def test_the_start_prior_picks_the_end_nearest_the_paths_start():
     h = 11.75 * np.array([math.cos(TH0), math.sin(TH0)])
     assert not monitor.start_reversed(C0, TH0, C0 + h + 0.5, 11.75)
     assert monitor.start_reversed(C0, TH0, C0 - h, 11.75)
+
+
+def test_a_pose_that_never_moves_under_moving_currents_is_unresponsive():
+    monitor = PolarityMonitor(RIG, PolarityConfig(static_threshold=10.0))
+    currents = _currents_for(v_mm_s=4.0, w_deg_s=30.0)
+    verdicts = [monitor.update((C0, TH0), currents, DT, (C0, TH0)) for _ in range(300)]
+    first = next(i for i, v in enumerate(verdicts) if v.unresponsive)
+    assert 5 < first < 300 and not any(v.reverse for v in verdicts)
+    # The needle that moves as predicted gives no such evidence, whichever end it has as the tip.
+    moving = PolarityMonitor(RIG, PolarityConfig(static_threshold=10.0))
+    center, theta = predict_pose(RIG, C0, TH0, currents, DT)
+    assert all(moving.update((C0, TH0), currents, DT, (center, theta)).static_total == 0.0 for _ in range(300))
+    assert not PolarityMonitor(RIG, PolarityConfig(static_threshold=None)).update((C0, TH0), currents, DT, (C0, TH0)).unresponsive

@@ -332,7 +332,12 @@ def run_servo(
                 # Only between two trusted ticks: a coasted pose is the model's own guess.
                 c0, th0, i0, tp = trusted_before
                 evidence = monitor.update((c0, th0), i0, t - tp, (verdict.center_mm, float(verdict.theta)))
-                if evidence.reverse:
+                if evidence.unresponsive:
+                    verdict = replace(verdict, stop=Stop(
+                        Status.LOCALIZATION_UNRESPONSIVE,
+                        f"the localized pose does not move with the currents (evidence {evidence.static_total:.0f} >= "
+                        f"{polarity.static_threshold:g}): the localizer follows something that is not the needle"))
+                elif evidence.reverse:
                     verdict = replace(verdict, theta=float(wrap_angle(float(verdict.theta) + math.pi)))
                     # The old integral was built on the wrong end; keep the slew state (no current step).
                     controller.reset(controller.last_currents_A)

@@ -18,6 +18,13 @@ against "reversed" is summed over ticks with exponential forgetting. When it
 falls below ``-threshold`` the track's polarity is wrong and the loop reverses
 it. A needle held by friction, or one the coils do not move, gives no evidence
 either way, as it should.
+
+A third hypothesis catches a localizer that follows something else (a
+look-alike edge, a strand of thread): the observed pose does not move at all
+while the currents should move the needle. Its evidence is summed the same way
+with a higher threshold, and the loop stops when it is reached: a real needle
+held by friction breaks free as the integral action raises the command, a
+static look-alike never does.
 """
 
 from __future__ import annotations
@@ -60,6 +67,9 @@ class PolarityConfig:
     max_tick_evidence : float
         Cap of one tick's contribution, so a single bad localization that passed
         the jump check cannot decide on its own.
+    static_threshold : float or None
+        Summed log-likelihood ratio of "the measured pose does not move" against the
+        better polarity at which the loop stops (None: never).
     """
 
     enabled: bool = True
@@ -69,9 +79,11 @@ class PolarityConfig:
     threshold: float = 8.0
     memory_s: float = 5.0
     max_tick_evidence: float = 1.5
+    static_threshold: float | None = 25.0
 
     def __post_init__(self) -> None:
-        for name in ("position_std_mm", "theta_std_deg", "threshold", "memory_s", "max_tick_evidence"):
+        names = ["position_std_mm", "theta_std_deg", "threshold", "memory_s", "max_tick_evidence"]
+        for name in names + (["static_threshold"] if self.static_threshold is not None else []):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"polarity: {name} must be a positive number; got {value}")
@@ -92,11 +104,18 @@ class PolarityEvidence:
         The forgetting sum after this tick (reset to ``+threshold`` after a reversal).
     reverse : bool
         The track's polarity is wrong: turn its heading by 180 degrees.
+    static_total : float
+        The forgetting sum of "the measured pose does not respond to the currents".
+    unresponsive : bool
+        ``static_total`` reached ``static_threshold``: the localizer follows something
+        that is not the needle; stop.
     """
 
     tick_llr: float
     total: float
     reverse: bool
+    static_total: float = 0.0
+    unresponsive: bool = False
 
 
 class PolarityMonitor:
@@ -113,10 +132,12 @@ class PolarityMonitor:
         self.rig = rig
         self.config = config or PolarityConfig()
         self.total = 0.0
+        self.static_total = 0.0
         self.reversals = 0
 
     def reset(self) -> None:
         self.total = 0.0
+        self.static_total = 0.0
         self.reversals = 0
 
     def start_reversed(self, center_mm: np.ndarray, theta: float, start_mm: np.ndarray, half_length_mm: float) -> bool:
@@ -151,8 +172,12 @@ class PolarityMonitor:
         Returns
         -------
         float
-            Positive when the observed move agrees with the tracked polarity.
+            Positive when the observed move agrees with the tracked polarity (capped).
         """
+        return self._evidence(previous, currents_A, dt_s, observed)[0]
+
+    def _evidence(self, previous, currents_A, dt_s, observed) -> tuple[float, float]:
+        """(tracked vs reversed, static vs the better polarity) log-likelihood ratios of one tick, capped."""
         cfg = self.config
         c0 = np.asarray(previous[0], dtype=float)
         th0 = float(previous[1])
@@ -168,8 +193,10 @@ class PolarityMonitor:
             turn = float(angle_difference(pth, theta_assumed))
             return float(np.sum((move_obs - move) ** 2)) / sig_c2 + (turn_obs - turn) ** 2 / sig_t2
 
-        llr = 0.5 * (misfit(th0 + math.pi) - misfit(th0))
-        return float(np.clip(llr, -cfg.max_tick_evidence, cfg.max_tick_evidence))
+        forward, reverse = misfit(th0), misfit(th0 + math.pi)
+        still = float(np.sum(move_obs**2)) / sig_c2 + turn_obs**2 / sig_t2
+        cap = cfg.max_tick_evidence
+        return float(np.clip(0.5 * (reverse - forward), -cap, cap)), float(np.clip(0.5 * (min(forward, reverse) - still), -cap, cap))
 
     def update(
         self,
@@ -182,11 +209,15 @@ class PolarityMonitor:
         cfg = self.config
         if not cfg.enabled or not dt_s > 0:
             return PolarityEvidence(0.0, self.total, False)
-        llr = self.tick_evidence(previous, currents_A, dt_s, observed)
-        self.total = self.total * math.exp(-dt_s / cfg.memory_s) + llr
+        llr, static = self._evidence(previous, currents_A, dt_s, observed)
+        fade = math.exp(-dt_s / cfg.memory_s)
+        self.total = self.total * fade + llr
+        # Evidence for "static" may not go below zero: a needle that moved well does not buy credit for later.
+        self.static_total = max(0.0, self.static_total * fade + static)
+        unresponsive = cfg.static_threshold is not None and self.static_total >= cfg.static_threshold
         if self.total < -cfg.threshold:
             # After reversing, the same evidence speaks for the new polarity.
             self.total = cfg.threshold
             self.reversals += 1
-            return PolarityEvidence(llr, self.total, True)
-        return PolarityEvidence(llr, self.total, False)
+            return PolarityEvidence(llr, self.total, True, self.static_total, unresponsive)
+        return PolarityEvidence(llr, self.total, False, self.static_total, unresponsive)

@@ -74,6 +74,7 @@ class Status(IntEnum):
     STARTUP_CHECK_FAILED = 109
     INVALID_COMMAND = 110
     SOURCE_ENDED = 111
+    LOCALIZATION_UNRESPONSIVE = 112
 
     @property
     def is_stop(self) -> bool:
