@@ -288,3 +288,17 @@ def test_draw_dish_preview_marks_the_circle_and_keeps_the_input():
 def test_detection_type():
     det = detect_dish(render(CASES[3]))
     assert isinstance(det, DishDetection)
+
+
+@pytest.mark.parametrize("seed,category", [(1, "B"), (24, "A")])
+def test_the_inner_rim_behind_a_bright_wall_highlight_is_found_on_a_rendered_scene(seed, category):
+    # The meniscus step can be a quarter of the outer wall edge's strength; the
+    # 40% rule of the first version took the outer wall (+14 px radius here).
+    from magsuture.sim.render import SceneRenderer
+    from magsuture.sim.scene import sample_scene
+
+    rng = np.random.default_rng(seed)
+    scene = sample_scene(category, rng, image_size=(640, 512))
+    dish = detect_dish(SceneRenderer(scene, rng).static_frame).dish
+    assert abs(dish.radius_px - scene.dish.radius_px) < 1.5
+    assert np.linalg.norm(np.subtract(dish.center_px, scene.dish.center_px)) < 1.5

@@ -136,9 +136,13 @@ def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: Dis
     and glare, leaving only what is concentric. Under a ring light the liquid's
     edge is a meniscus, bright, meeting the darker wall: a step that falls going
     outward, while the meniscus itself only ramps up. So the innermost falling
-    edge at least 40% as strong as the strongest falling edge is taken; where no
-    strong falling edge exists (a dark dish on a bright table has one rising
-    edge), the innermost edge at least 60% as strong as the strongest of either sign.
+    edge at least 20% as strong as the strongest falling edge (and 3x the
+    profile's median gradient, its noise) is taken: behind a bright wall
+    highlight the meniscus step can be a quarter of the outer edge's (40%, the
+    first choice, took the outer wall in 12% of rendered scenes, a 3-5% scale
+    error). Where no strong falling edge exists (a dark dish on a bright table
+    has one rising edge), the innermost edge at least 60% as strong as the
+    strongest of either sign.
     """
     radii = np.arange(0.88 * radius, 1.04 * radius, 0.5)
     profiles, inside = _radial_profiles(gray, center, radii, cfg.n_rays)
@@ -147,13 +151,15 @@ def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: Dis
         return radius
     median = np.median(profiles[ok], axis=0)
     signed = np.gradient(median)
+    noise = float(np.median(np.abs(signed)))
 
     def innermost_peak(g: np.ndarray, fraction: float) -> int | None:
-        peaks = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:]) & (g[1:-1] >= fraction * g.max())) + 1
+        floor = max(fraction * g.max(), 3.0 * noise)
+        peaks = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:]) & (g[1:-1] >= floor)) + 1
         return int(peaks[0]) if len(peaks) else None
 
     falling = np.clip(-signed, 0, None)
-    k = innermost_peak(falling, 0.4) if falling.max() >= 0.3 * np.abs(signed).max() else None
+    k = innermost_peak(falling, 0.2) if falling.max() >= 0.3 * np.abs(signed).max() else None
     if k is None:
         k = innermost_peak(np.abs(signed), 0.6)
     return float(radii[k]) if k is not None else radius
