@@ -47,9 +47,19 @@ masks: $(DATA)/sim-train-$(TRAIN_SIZE).h5 ## Build the training set (dataset.h5)
 $(DATA)/sim-train-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml
 	$(MSX) build-masks $(DATA)/sim-train/*.labels.h5 --out $@ --size $(TRAIN_SIZE) --fps 0 --preview 8
 
-model: $(MODEL)/model.yaml ## Train the shipped default model (fold 0 of 5 held out; seeds fixed)
+# The shipped model's recipe, in three stages of one run (each resumes the last checkpoint):
+# 1. the paper's loss (dice + bits BCE), Adam at 1e-3, fp32;
+# 2. + a per-pixel BCE on the mask, bf16 autocast (AMX), same lr;
+# 3. lr 3e-4 to settle.
+MODEL_STEPS_1 ?= 5600
+MODEL_STEPS_2 ?= 13827
+MODEL_STEPS_3 ?= 15300
+TRAIN_ARGS = --preset fast --folds 5 --fold 0 --epochs 40 --optimizer adam --threads 2 --seed 0 --name $(notdir $(MODEL))
+model: $(MODEL)/model.yaml ## Train the shipped default model (3 stages, fold 0 of 5 held out; seeds fixed; ~2.5 h on 2 cores)
 $(MODEL)/model.yaml: $(DATA)/sim-train-$(TRAIN_SIZE).h5
-	OPENBLAS_NUM_THREADS=1 $(MSX) train $< --out $(MODEL) --preset fast --folds 5 --fold 0 --epochs 5 --optimizer adam --lr 1e-3 --threads 2 --seed 0 --name $(notdir $(MODEL))
+	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 1e-3 --max-steps $(MODEL_STEPS_1)
+	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 1e-3 --max-steps $(MODEL_STEPS_2) --resume --amp --mask-bce-weight 1
+	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 3e-4 --max-steps $(MODEL_STEPS_3) --resume --amp --mask-bce-weight 1
 
 eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml) and score them the paper's way
 	$(MSX) simulate dataset --recipe datasets/sim-eval.yaml --out $(DATA)/sim-eval

@@ -482,7 +482,13 @@ def worker_localize(spec: dict) -> dict:
     runner = make_runner(model_dir, backend=spec.get("backend", "auto"), threads=spec["threads"], device=spec.get("device", "cpu"),
                          cache_dir=spec.get("cache_dir"))
     runner(np.zeros((1, 3, size, size), np.float32))  # the runtime's first call allocates
-    config = LocalizerConfig(input_size=size)
+    roi_px = spec.get("roi_px")
+    roi_runner = None
+    if roi_px:
+        roi_runner = make_runner(model_dir, backend=spec.get("backend", "auto"), threads=spec["threads"], device=spec.get("device", "cpu"),
+                                 cache_dir=spec.get("cache_dir"), input_size=(roi_px, roi_px))
+        roi_runner(np.zeros((1, 3, roi_px, roi_px), np.float32))
+    config = LocalizerConfig(input_size=size, roi_px=roi_px)
     rss_setup_kb = _vm_kb("VmRSS")
     hwm_setup_kb = _vm_kb("VmHWM")
     try:  # reset the peak (Linux >= 4.0) so VmHWM afterwards is the loop's own peak
@@ -492,10 +498,20 @@ def worker_localize(spec: dict) -> dict:
         reset = False
     t0 = time.perf_counter()
     summary = localize_video(spec["video"], spec["out"], dish=dish, runner=runner, config=config, stop=spec.get("stop"),
-                             model_name=str(model_dir), rng=np.random.default_rng(0))
+                             model_name=str(model_dir), rng=np.random.default_rng(0), batch_size=int(spec.get("batch_size", 1)),
+                             roi_runner=roi_runner)
     wall_s = time.perf_counter() - t0
     hwm_loop_kb = _vm_kb("VmHWM")
     poses = read_poses(spec["out"])
+    # Accuracy beside speed: the paper's centre RMS (over detections within 5 mm of the label) on this clip.
+    labels = read_labels(spec["labels"])
+    frames_idx = np.asarray(poses["frame"], dtype=int)
+    truth_mm = dish.px_to_mm(np.asarray(labels.center_px, dtype=float)[frames_idx])
+    err = np.linalg.norm(np.asarray(poses["center_mm"], dtype=float) - truth_mm, axis=1)
+    det = np.asarray(poses["detected"], dtype=bool) & np.isfinite(err)
+    good = det & (err <= 5.0)
+    centre_rms = float(np.sqrt(np.mean(err[good] ** 2))) if good.any() else math.nan
+    incorrect_pct = 100.0 * float(np.sum(det & ~good)) / max(len(err), 1)
     names = list(poses.attrs.get("stage_names") or [])
     ms = np.asarray(poses["stage_ms"], dtype=float).reshape(len(poses), -1)
     stages = {n: asdict(Stats.of(ms[:, i])) for i, n in enumerate(names)}
@@ -515,6 +531,9 @@ def worker_localize(spec: dict) -> dict:
         "stages": stages,
         "runner": getattr(runner, "description", type(runner).__name__),
         "input_size": size,
+        "centre_rms_mm": centre_rms,
+        "incorrect_pct": incorrect_pct,
+        "roi_frames": int(summary.roi_frames),
         "rss_after_setup_mb": rss_setup_kb / 1024,
         "peak_rss_setup_mb": hwm_setup_kb / 1024,
         "peak_rss_loop_mb": hwm_loop_kb / 1024 if reset else math.nan,
@@ -543,7 +562,9 @@ def _offline_rows(ctx: Context, label: str, res: dict) -> None:
     net = stages.get("network", {}).get("p50_ms", math.nan)
     ctx.report.row("localize-video (1280x1024, category D)", label, f"{res['frames_per_s']:.1f} frames/s",
                    f"{res['frames']} frames, {fmt_ms(res['ms_per_frame'])} ms/frame; network p50 {fmt_ms(net)} ms; "
-                   f"decode+write+other {fmt_ms(res['decode_write_other_ms'])} ms; {res['detected']}/{res['frames']} detected; {res['runner']}")
+                   f"decode+write+other {fmt_ms(res['decode_write_other_ms'])} ms; {res['detected']}/{res['frames']} detected; "
+                   f"centre RMS {res.get('centre_rms_mm', math.nan):.2f} mm, {res.get('incorrect_pct', math.nan):.0f}% incorrect (> 5 mm)"
+                   + (f"; {res['roi_frames']} frames from the region of interest" if res.get("roi_frames") else "") + f"; {res['runner']}")
 
 
 def section_offline(ctx: Context) -> dict:
@@ -564,15 +585,20 @@ def section_offline(ctx: Context) -> dict:
     ctx.report.row("localize-video (1280x1024, category D)", "decode only (mp4v, OpenCV)", f"{n / decode_s:.0f} frames/s",
                    f"{1e3 * decode_s / max(n, 1):.2f} ms/frame")
     errors = {}
-    runs = [("model", ctx.model_dir, None, ctx.model_label), ("paper", None, ctx.plan.paper_offline_frames, lambda: "paper network (random weights, empty masks, 512 px)")]
-    for tag, model, stop, label_fn in runs:
+    runs = [
+        ("model", ctx.model_dir, None, ctx.model_label, {}),
+        ("model_batch4", ctx.model_dir, None, lambda: f"{ctx.model_label()}, --batch 4", {"batch_size": 4}),
+        ("model_roi128", ctx.model_dir, None, lambda: f"{ctx.model_label()}, --roi 128", {"roi_px": 128}),
+        ("paper", None, ctx.plan.paper_offline_frames, lambda: "paper network (random weights, empty masks, 512 px)", {}),
+    ]
+    for tag, model, stop, label_fn, options in runs:
         try:
             if model is not None:
                 ctx.card()
             model = model or ctx.paper_dir()
             frames = clip["frames"] if stop is None else min(stop, clip["frames"])
             res = run_worker(ctx, {"tag": f"offline_{tag}", "model": str(model), "video": str(clip["video"]), "labels": str(clip["labels"]),
-                                   "out": str(ctx.work / f"offline_{tag}.poses.h5"), "threads": ctx.threads, "stop": stop},
+                                   "out": str(ctx.work / f"offline_{tag}.poses.h5"), "threads": ctx.threads, "stop": stop, **options},
                              timeout_s=120 + 2.0 * frames)
             label = label_fn()
             out[tag] = {"label": label, **res}

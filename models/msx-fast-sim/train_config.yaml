@@ -2,16 +2,16 @@ msx_format: train_config
 msx_version: 1
 msx_software_version: 0.1.0
 msx_command: msx -v train data/sim-train-256.h5 --out models/msx-fast-sim --preset
-  fast --folds 5 --fold 0 --epochs 8 --optimizer adam --lr 1e-3 --threads 2 --seed
-  0 --name msx-fast-sim --resume --max-steps 5600
+  fast --folds 5 --fold 0 --epochs 40 --optimizer adam --lr 3e-4 --threads 2 --seed
+  0 --name msx-fast-sim --resume --max-steps 15300 --amp --mask-bce-weight 1
 preset: fast
 encoder_width: null
 decoder_channels: null
-epochs: 8
+epochs: 40
 batch_size: 4
-lr: 0.001
+lr: 0.0003
 optimizer: adam
-max_steps: 5600
+max_steps: 15300
 folds: 5
 fold: 0
 test_videos: [simtrain_A_000.mp4, simtrain_A_002.mp4, simtrain_A_004.mp4, simtrain_A_007.mp4,
@@ -25,7 +25,7 @@ test_videos: [simtrain_A_000.mp4, simtrain_A_002.mp4, simtrain_A_004.mp4, simtra
 seed: 0
 threads: 2
 device: auto
-amp: false
+amp: true
 encoder_weights: null
 eval_every: 5
 checkpoint_every_s: 120.0
@@ -36,7 +36,7 @@ augment:
   hue_shift_deg: 10.0
   saturation_range: [0.7, 1.3]
   lightness_range: [0.8, 1.2]
-loss: {dice_weight: 1.0, bits_weight: 1.0, smooth: 1.0}
+loss: {dice_weight: 1.0, bits_weight: 1.0, smooth: 1.0, mask_bce_weight: 1.0}
 dataset: data/sim-train-256.h5
 net:
   encoder_width: 0.5

@@ -80,7 +80,10 @@ class LocalizerConfig:
         than ``max_length_factor`` needle lengths along the line (a suture thread
         leaving the tail in line, a look-alike touching an end), keep the
         needle-long window (one length) holding the most points (the thread is thinner than
-        the needle, so fewer mask pixels per millimetre). None: off (the paper).
+        the needle, so fewer mask pixels per millimetre). None: off (the paper),
+        the default: with the shipped model on the 16 evaluation clips, 1.05 moved
+        the centre RMS 1.76 -> 1.67 mm in B but 2.35 -> 2.44 mm in D, and raised D's
+        incorrect detections 28 -> 33%.
     endpoint_extension_px : float
         Each visible end moved outward by this much (0: the masks the network
         learns from are drawn with ``cv2.fillPoly``, whose extreme pixel centres
@@ -119,7 +122,7 @@ class LocalizerConfig:
     drop_small_after_ransac: bool = True
     refit_needle_line: bool = True
     length_factor: float = DEFAULT_LENGTH_FACTOR
-    max_length_factor: float | None = 1.05
+    max_length_factor: float | None = None
     endpoint_extension_px: float = 0.0
     visibility_threshold: float = 0.5
     debias: bool = True
