@@ -89,3 +89,15 @@ def test_a_pose_that_never_moves_under_moving_currents_is_unresponsive():
     center, theta = predict_pose(RIG, C0, TH0, currents, DT)
     assert all(moving.update((C0, TH0), currents, DT, (center, theta)).static_total == 0.0 for _ in range(300))
     assert not PolarityMonitor(RIG, PolarityConfig(static_threshold=None)).update((C0, TH0), currents, DT, (C0, TH0)).unresponsive
+
+
+def test_a_network_failure_reaches_the_log_with_its_status_name_and_reason():
+    from types import SimpleNamespace
+
+    from magsuture.localize.result import Status as LocStatus
+    from magsuture.servo.sensors import LocalizerSensor
+
+    est = SimpleNamespace(detected=False, status=LocStatus.NO_CLUSTER, reason="12 mask pixels: 12 DBSCAN noise")
+    localizer = SimpleNamespace(process=lambda image, index, t: SimpleNamespace(filtered=est))
+    m = LocalizerSensor(localizer).measure(SimpleNamespace(image=np.zeros((4, 4, 3), np.uint8), index=0), 0.0)
+    assert not m.ok and m.reason == "no_cluster: 12 mask pixels: 12 DBSCAN noise"

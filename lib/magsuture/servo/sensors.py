@@ -156,8 +156,12 @@ class LocalizerSensor:
         result = self.localizer.process(image, int(frame.index), float(t_s))
         est = getattr(result, self.estimate, result)
         if est is None or not bool(getattr(est, "detected", False)):
-            why = getattr(est, "status", None) or getattr(est, "reason", None) or getattr(result, "status", None) or "no detection"
-            return missing(str(why))
+            status = getattr(est, "status", None)
+            # A status enum prints as its number; people need its name and the reason.
+            name = getattr(status, "name", None) or (str(status) if status is not None else "")
+            reason = getattr(est, "reason", "") or ""
+            why = ": ".join(x for x in (name.lower() if name else "", reason) if x) or "no detection"
+            return missing(why)
         center = np.asarray(est.center_mm, dtype=float)
         theta = float(est.theta)
         if center.shape != (2,) or not np.all(np.isfinite(center)) or not math.isfinite(theta):
