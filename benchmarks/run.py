@@ -506,12 +506,14 @@ def worker_localize(spec: dict) -> dict:
     # Accuracy beside speed: the paper's centre RMS (over detections within 5 mm of the label) on this clip.
     labels = read_labels(spec["labels"])
     frames_idx = np.asarray(poses["frame"], dtype=int)
-    truth_mm = dish.px_to_mm(np.asarray(labels.center_px, dtype=float)[frames_idx])
-    err = np.linalg.norm(np.asarray(poses["center_mm"], dtype=float) - truth_mm, axis=1)
+    labelled = frames_idx < len(labels.center_px)  # a looped long clip has labels for its first pass only
+    truth_mm = dish.px_to_mm(np.asarray(labels.center_px, dtype=float)[frames_idx[labelled]])
+    err = np.full(len(frames_idx), np.nan)
+    err[labelled] = np.linalg.norm(np.asarray(poses["center_mm"], dtype=float)[labelled] - truth_mm, axis=1)
     det = np.asarray(poses["detected"], dtype=bool) & np.isfinite(err)
     good = det & (err <= 5.0)
     centre_rms = float(np.sqrt(np.mean(err[good] ** 2))) if good.any() else math.nan
-    incorrect_pct = 100.0 * float(np.sum(det & ~good)) / max(len(err), 1)
+    incorrect_pct = 100.0 * float(np.sum(det & ~good)) / max(int(labelled.sum()), 1)
     names = list(poses.attrs.get("stage_names") or [])
     ms = np.asarray(poses["stage_ms"], dtype=float).reshape(len(poses), -1)
     stages = {n: asdict(Stats.of(ms[:, i])) for i, n in enumerate(names)}
@@ -557,13 +559,18 @@ def run_worker(ctx: Context, spec: dict, timeout_s: float) -> dict:
     return json.loads(result_path.read_text())
 
 
+def _num(x: Any) -> float:
+    """A number from a worker's JSON (NaN travels as null)."""
+    return math.nan if x is None else float(x)
+
+
 def _offline_rows(ctx: Context, label: str, res: dict) -> None:
     stages = res["stages"]
     net = stages.get("network", {}).get("p50_ms", math.nan)
     ctx.report.row("localize-video (1280x1024, category D)", label, f"{res['frames_per_s']:.1f} frames/s",
                    f"{res['frames']} frames, {fmt_ms(res['ms_per_frame'])} ms/frame; network p50 {fmt_ms(net)} ms; "
                    f"decode+write+other {fmt_ms(res['decode_write_other_ms'])} ms; {res['detected']}/{res['frames']} detected; "
-                   f"centre RMS {res.get('centre_rms_mm', math.nan):.2f} mm, {res.get('incorrect_pct', math.nan):.0f}% incorrect (> 5 mm)"
+                   f"centre RMS {_num(res.get('centre_rms_mm')):.2f} mm, {_num(res.get('incorrect_pct')):.0f}% incorrect (> 5 mm)"
                    + (f"; {res['roi_frames']} frames from the region of interest" if res.get("roi_frames") else "") + f"; {res['runner']}")
 
 

@@ -40,7 +40,7 @@ def _parse_frames(spec: str | None) -> tuple[int, int | None]:
 @click.option("--roi", "roi_px", type=int, default=None,
               help="Region of interest: once the needle is tracked, run the network on a ROI x ROI window (network pixels, a multiple of 32) around it; the whole dish when it is lost.")
 @click.option("--batch", "batch_size", type=click.IntRange(1, 256), default=1, show_default=True,
-              help="Frames per network call (same poses up to inference round-off; no gain measured on CPU, meant for a GPU). 1 with --overlay/--debug-dir.")
+              help="Frames per network call (same poses up to inference round-off; 1.2x offline at 4 on 2 CPU cores, see BENCHMARKS.md). 1 with --overlay/--debug-dir.")
 def command(videos, out, out_dir, dish, model, config_file, frames, resume, overlay, debug_dir, debug_frames, backend, device, threads, no_tracking,
             batch_size, roi_px) -> None:
     """Localize the needle in every frame of VIDEOS and write poses.h5 files.
