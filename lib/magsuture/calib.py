@@ -136,8 +136,7 @@ def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: Dis
     and glare, leaving only what is concentric. Under a ring light the liquid's
     edge is a meniscus, bright, meeting the darker wall: a step that falls going
     outward, while the meniscus itself only ramps up. So the innermost falling
-    edge at least 20% as strong as the strongest falling edge (and 3x the
-    profile's median gradient, its noise) is taken: behind a bright wall
+    edge at least 20% as strong as the strongest falling edge is taken: behind a bright wall
     highlight the meniscus step can be a quarter of the outer edge's (40%, the
     first choice, took the outer wall in 12% of rendered scenes, a 3-5% scale
     error). Where no strong falling edge exists (a dark dish on a bright table
@@ -151,10 +150,9 @@ def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: Dis
         return radius
     median = np.median(profiles[ok], axis=0)
     signed = np.gradient(median)
-    noise = float(np.median(np.abs(signed)))
 
     def innermost_peak(g: np.ndarray, fraction: float) -> int | None:
-        floor = max(fraction * g.max(), 3.0 * noise)
+        floor = fraction * g.max()
         peaks = np.flatnonzero((g[1:-1] >= g[:-2]) & (g[1:-1] >= g[2:]) & (g[1:-1] >= floor)) + 1
         return int(peaks[0]) if len(peaks) else None
 
