@@ -434,13 +434,20 @@ def section_network(ctx: Context) -> dict:
             del runner
         except Exception as exc:
             errors[variant] = f"{type(exc).__name__}: {exc}"
+    try:
+        label, stats, note = _int8_variant(ctx, name, size)
+        out[label] = {"stats": asdict(stats), "input_size": size, "runner": "onnxruntime int8 QDQ", "note": note}
+        results.append((label, stats, note))
+    except Exception as exc:  # onnxruntime.quantization missing or failing leaves the others
+        errors["ONNX Runtime int8"] = f"{type(exc).__name__}: {exc}"
     if not has_amx():
         out["bf16"] = "skipped: no AMX on this CPU"
     best = None
     for label, stats, note in results:
         ratio = base.p50_ms / stats.p50_ms
         out[label]["speedup_vs_paper_eager"] = ratio
-        if label.startswith(name) and (best is None or ratio > best[1]):
+        # int8 is measured as a lever, not offered as a backend: it does not compete for "best".
+        if label.startswith(name) and "int8" not in label and (best is None or ratio > best[1]):
             best = (label, ratio)
         ctx.report.row("Network (batch 1)", label, f"{fmt_ms(stats.p50_ms)} ms/frame",
                        f"p95 {fmt_ms(stats.p95_ms)} ms; {ratio:.2f}x vs paper eager{'; ' + note if note else ''}")
@@ -454,6 +461,49 @@ def section_network(ctx: Context) -> dict:
         ctx.report.row("Network (batch 1)", f"{variant}: error", "failed", err)
     out["errors"] = errors
     return out
+
+
+def _int8_variant(ctx: Context, name: str, size: int) -> tuple[str, Stats, str]:
+    """The model's ONNX export quantised to int8 (static QDQ, per-channel), calibrated on 16 frames of
+    the benchmark clip; its time, and its mask IoU against fp32 on 16 later frames (the accuracy cost)."""
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
+
+    from magsuture.formats.labels import read_labels
+    from magsuture.localize.preprocess import Preprocessor
+    from magsuture.nn.export import OnnxRunner, _onnx_for
+    from magsuture.video import VideoFileSource
+
+    clip = ctx.clip()
+    pre = Preprocessor(read_labels(clip["labels"]).dish, size)
+    with VideoFileSource(clip["video"]) as src:
+        frames = [pre(f.image).batch for f in src if f.index % 10 == 0][:32]
+    calibration, held_out = frames[:16], frames[16:]
+
+    class _Reader(CalibrationDataReader):
+        def __init__(self) -> None:
+            self._it = iter(calibration)
+
+        def get_next(self):
+            batch = next(self._it, None)
+            return None if batch is None else {"image": batch}
+
+    fp32_path = _onnx_for(Path(ctx.model_dir), cache_dir=ctx.cache)
+    int8_path = ctx.work / "model_int8.onnx"
+    t0 = time.perf_counter()
+    quantize_static(str(fp32_path), str(int8_path), _Reader(), quant_format=QuantFormat.QDQ, per_channel=True,
+                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    quant_s = time.perf_counter() - t0
+    fp32, int8 = OnnxRunner(fp32_path, threads=ctx.threads), OnnxRunner(int8_path, threads=ctx.threads)
+    inter = union = 0
+    for batch in held_out:
+        a, b = fp32(batch)[0] > 0.5, int8(batch)[0] > 0.5
+        inter += int(np.sum(a & b))
+        union += int(np.sum(a | b))
+    iou = inter / union if union else float("nan")
+    x = held_out[0] if held_out else calibration[0]
+    stats = measure(lambda: int8(x), ctx.plan)
+    return (f"{name}, ONNX Runtime int8 (static QDQ)", stats,
+            f"mask IoU vs fp32 {iou:.3f} on {len(held_out)} frames not used to calibrate; quantisation {quant_s:.1f} s")
 
 
 # ---------------------------------------------------------------------------- 3. offline localization
