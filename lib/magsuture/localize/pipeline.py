@@ -217,11 +217,10 @@ def analyse_mask(
         point, direction = fit_line_lsq(needle.points)
     else:
         point, direction = line.point, line.direction
-    if config.max_length_factor is not None:
-        t = (needle.points - point) @ direction
-        too_long = float(t.max() - t.min()) > config.max_length_factor * length_px
+    t = (needle.points - point) @ direction
+    if config.max_length_factor is not None and float(t.max() - t.min()) > config.max_length_factor * length_px:
         # Longer than the needle can be: keep the needle's own length (+1 px for the rasterised ends).
-        keep = densest_window_along(needle.points, point, direction, length_px + 1.0) if too_long else np.ones(len(t), bool)
+        keep = densest_window_along(needle.points, point, direction, length_px + 1.0)
         if not keep.all() and keep.sum() >= 2:
             needle = replace(needle, points=needle.points[keep])
             if config.refit_needle_line:
@@ -356,6 +355,7 @@ class Localizer:
         )
         self.last_analysis: MaskAnalysis | None = None
         self._roi_center_net: np.ndarray | None = None
+        self._roi_mask: np.ndarray | None = None
         self.roi_frames = 0
         """Frames whose pose came from the region of interest (not the whole dish)."""
 
@@ -535,8 +535,11 @@ class Localizer:
         if window is not None:
             rows, cols = window
             mask_roi, bits = self.roi_runner(np.ascontiguousarray(pre.batch[:, :, rows, cols]))
-            s = int(self.config.input_size)
-            mask = np.zeros((1, s, s), dtype=np.float32)
+            if self._roi_mask is None:
+                s = int(self.config.input_size)
+                self._roi_mask = np.zeros((1, s, s), dtype=np.float32)
+            mask = self._roi_mask  # reused: outside the window stays zero, the window is overwritten
+            mask.fill(0.0)
             mask[0, rows, cols] = np.asarray(mask_roi).reshape(rows.stop - rows.start, cols.stop - cols.start)
             timings["network"] = (clock() - t1) * 1e3
             raw = self._analyse((mask, bits), timings, region=window)

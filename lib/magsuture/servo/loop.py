@@ -43,7 +43,6 @@ from magsuture.control.controller import TipController, predict_pose
 from magsuture.control.reference import Reference
 from magsuture.errors import ConfigError, DeviceError
 from magsuture.formats.path import SuturePath, write_path
-from magsuture.frames import wrap_angle
 from magsuture.formats.servo_log import ServoLogWriter
 from magsuture.rig import Rig
 from magsuture.servo.drivers import GuardedDriver
@@ -325,10 +324,10 @@ def run_servo(
                 event(code, why, t)
             if pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
                 if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
-                    verdict = replace(verdict, theta=float(wrap_angle(float(verdict.theta) + math.pi)), status=Status.FLIPPED)
+                    verdict = verdict.turned(status=Status.FLIPPED)
                     event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
                           "heading turned by 180 deg (the path starts at the tip)", t)
-            if trusted_before is not None and verdict.stop is None and verdict.status in (Status.OK, Status.FLIPPED):
+            if trusted_before is not None and verdict.stop is None and verdict.trusted:
                 # Only between two trusted ticks: a coasted pose is the model's own guess.
                 c0, th0, i0, tp = trusted_before
                 evidence = monitor.update((c0, th0), i0, t - tp, (verdict.center_mm, float(verdict.theta)))
@@ -338,7 +337,7 @@ def run_servo(
                         f"the localized pose does not move with the currents (evidence {evidence.static_total:.0f} >= "
                         f"{polarity.static_threshold:g}): the localizer follows something that is not the needle"))
                 elif evidence.reverse:
-                    verdict = replace(verdict, theta=float(wrap_angle(float(verdict.theta) + math.pi)))
+                    verdict = verdict.turned()
                     # The old integral was built on the wrong end; keep the slew state (no current step).
                     controller.reset(controller.last_currents_A)
                     event(Status.POLARITY_REVERSED,
@@ -387,7 +386,7 @@ def run_servo(
             stage = "log"
             if verdict.center_mm is not None:
                 pose_for_prediction = (verdict.center_mm, float(verdict.theta), currents.copy(), t)
-            trusted_before = pose_for_prediction if verdict.status in (Status.OK, Status.FLIPPED) else None
+            trusted_before = pose_for_prediction if verdict.trusted else None
             elapsed = t4 - tick_start
             missed = elapsed > loop.period_s or (loop.realtime and clock.now(k) - k * loop.period_s > loop.period_s)
             stage_ms[:4] = np.array([t1 - tick_start, t2 - t1, t3 - t2, t4 - t3], dtype=np.float32) * 1e3
@@ -403,7 +402,7 @@ def run_servo(
             if np.all(np.isfinite(last["true_tip"])):
                 sums["true"] += float(np.sum((last["true_tip"] - ref.position_mm) ** 2))
                 sums["n_true"] += 1
-            if verdict.status in (Status.OK, Status.FLIPPED):
+            if verdict.trusted:
                 tip_trusted = controller.tip_of(verdict.center_mm, verdict.theta)
                 sums["meas"] += float(np.sum((tip_trusted - ref.position_mm) ** 2))
                 sums["n_meas"] += 1

@@ -36,7 +36,7 @@ import numpy as np
 
 from magsuture.control.controller import predict_pose
 from magsuture.errors import ConfigError
-from magsuture.frames import angle_difference
+from magsuture.frames import angle_difference, needle_endpoints
 from magsuture.rig import Rig
 
 __all__ = ["PolarityConfig", "PolarityEvidence", "PolarityMonitor"]
@@ -131,11 +131,10 @@ class PolarityMonitor:
     def __init__(self, rig: Rig, config: PolarityConfig | None = None) -> None:
         self.rig = rig
         self.config = config or PolarityConfig()
-        self.total = 0.0
-        self.static_total = 0.0
-        self.reversals = 0
+        self.reset()
 
     def reset(self) -> None:
+        """Forget the evidence (a new run)."""
         self.total = 0.0
         self.static_total = 0.0
         self.reversals = 0
@@ -144,10 +143,9 @@ class PolarityMonitor:
         """Whether the first pose has its tail nearer the path's start than its tip (so it is reversed)."""
         if not (self.config.enabled and self.config.start_prior):
             return False
-        h = half_length_mm * np.array([math.cos(theta), math.sin(theta)])
-        c = np.asarray(center_mm, dtype=float)
-        s = np.asarray(start_mm, dtype=float)
-        return bool(np.linalg.norm(c - h - s) < np.linalg.norm(c + h - s))
+        tip, tail = needle_endpoints(np.asarray(center_mm, dtype=float), theta, 2.0 * half_length_mm)
+        start = np.asarray(start_mm, dtype=float)
+        return bool(np.linalg.norm(tail - start) < np.linalg.norm(tip - start))
 
     def tick_evidence(
         self,

@@ -31,7 +31,7 @@ Every stop zeroes the currents (:mod:`magsuture.servo.loop`), and is logged in
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from enum import IntEnum
 
 import numpy as np
@@ -173,6 +173,15 @@ class Assessment:
     status: Status
     stop: Stop | None
     events: list[tuple[Status, str]]
+
+    @property
+    def trusted(self) -> bool:
+        """The pose is this tick's measurement (``OK`` or ``FLIPPED``), not a prediction."""
+        return self.status in (Status.OK, Status.FLIPPED)
+
+    def turned(self, **changes) -> "Assessment":
+        """The same verdict with the heading turned by 180 degrees (tip and tail swapped)."""
+        return replace(self, theta=float(wrap_angle(float(self.theta) + math.pi)), **changes)
 
 
 class SafetySupervisor:
