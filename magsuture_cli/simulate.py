@@ -58,7 +58,8 @@ def video(category: str, seconds: float, seed: int, out: str, fps: float, size: 
 @command.command("dataset")
 @click.option("--recipe", type=click.Path(dir_okay=False, exists=True), required=True, help="Recipe YAML (see datasets/).")
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Folder for the videos, labels and manifest.yaml.")
-def dataset(recipe: str, out: str) -> None:
+@click.option("--jobs", "-j", type=click.IntRange(min=1), default=1, show_default=True, help="Videos rendered at once, in worker processes (same files for any value).")
+def dataset(recipe: str, out: str, jobs: int) -> None:
     """Render every video of a RECIPE; an interrupted run resumes where it stopped."""
     from magsuture.formats.recipe import read_recipe
     from magsuture.sim.video import simulate_dataset
@@ -67,5 +68,5 @@ def dataset(recipe: str, out: str) -> None:
 
     r = read_recipe(recipe)
     with progress_bar(f"simulate {r.name}", None) as advance:
-        done = simulate_dataset(r, out, progress=advance)
+        done = simulate_dataset(r, out, progress=advance, jobs=jobs)
     click.echo(f"{out}: rendered {len(done)} new videos of recipe {r.name} ({len(r.jobs())} in all); manifest {Path(out) / 'manifest.yaml'}")

@@ -60,6 +60,22 @@ def test_dataset_resumes_from_manifest(tmp_path):
     assert [s.category for s in again] == ["B"]
 
 
+def test_parallel_rendering_writes_the_same_files(tmp_path):
+    # Every video has its own seeds: worker processes change only the order videos finish in.
+    recipe = Recipe(name="t", seed=5, fps=10, image_size=(192, 160), seconds=0.2, videos={"A": 1, "C": 2})
+    serial = simulate_dataset(recipe, tmp_path / "serial")
+    parallel = simulate_dataset(recipe, tmp_path / "parallel", jobs=2)
+    assert [s.video.name for s in parallel] == [s.video.name for s in serial] == ["t_A_000.mp4", "t_C_000.mp4", "t_C_001.mp4"]
+    a, b = (read_manifest(tmp_path / d / "manifest.yaml")["videos"] for d in ("serial", "parallel"))
+    assert a == b
+    for s in serial:
+        la, lb = read_labels(s.labels), read_labels(tmp_path / "parallel" / s.labels.name)
+        np.testing.assert_array_equal(la.center_px, lb.center_px)
+        np.testing.assert_array_equal(la.theta, lb.theta)
+    with pytest.raises(InputError, match="jobs"):
+        simulate_dataset(recipe, tmp_path / "x", jobs=0)
+
+
 def test_bad_inputs_are_refused(tmp_path):
     with pytest.raises(InputError, match="category"):
         simulate_video(tmp_path / "x.mp4", category="E", seconds=1, seed=0)

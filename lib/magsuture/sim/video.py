@@ -126,18 +126,43 @@ def simulate_video(
     return SimulatedVideo(out, labels_file, n, category, seed)
 
 
+def _render_job(out_dir: Path, job: Any, recipe: Recipe) -> SimulatedVideo:
+    """One recipe video (a module-level function, so a worker process can run it)."""
+    return simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
+                          image_size=recipe.image_size, plant=recipe.plant)
+
+
 def simulate_dataset(
     recipe: Recipe,
     out_dir: os.PathLike | str,
     *,
     progress: Callable[..., None] | None = None,
+    jobs: int = 1,
 ) -> list[SimulatedVideo]:
     """Render every video of ``recipe`` into ``out_dir`` with a manifest; resumes an interrupted run.
 
     A video counts as done once it is listed in ``out_dir/manifest.yaml``; the
     manifest is rewritten (atomically) after each video, so an interruption
-    loses at most the video in progress.
+    loses at most the videos in progress.
+
+    Parameters
+    ----------
+    recipe : Recipe
+    out_dir : path-like
+    progress : callable, optional
+        ``progress(n, total=...)`` in frames.
+    jobs : int
+        Worker processes. Every video has its own seeds, so the files are the
+        same for any ``jobs``; only the order they finish in differs (the
+        manifest lists them in recipe order).
+
+    Returns
+    -------
+    list of SimulatedVideo
+        The videos rendered by this call, in recipe order.
     """
+    if jobs < 1:
+        raise InputError(f"jobs must be at least 1, got {jobs}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     manifest_path = out_dir / "manifest.yaml"
@@ -147,19 +172,43 @@ def simulate_dataset(
         if manifest.get("recipe") != recipe.name:
             raise InputError(f"{manifest_path}: belongs to recipe '{manifest.get('recipe')}', not '{recipe.name}'; use another --out")
     done = {v["name"] for v in manifest["videos"] if (out_dir / v["video"]).exists() and (out_dir / v["labels"]).exists()}
-    jobs = recipe.jobs()
+    all_jobs = recipe.jobs()
+    order = {j.name: i for i, j in enumerate(all_jobs)}
     frames_per_video = int(round(recipe.seconds * recipe.fps))
-    todo = [j for j in jobs if j.name not in done]
+    todo = [j for j in all_jobs if j.name not in done]
     if progress:
         progress(0, total=len(todo) * frames_per_video)
-    results = []
-    for job in todo:
-        sim = simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
-                             image_size=recipe.image_size, plant=recipe.plant,
-                             progress=(lambda n=1, **kw: progress(n, **{k: v for k, v in kw.items() if k != "total"})) if progress else None)
-        manifest["videos"] = [v for v in manifest["videos"] if v["name"] != job.name] + [
+    results: list[SimulatedVideo] = []
+
+    def record(job: Any, sim: SimulatedVideo) -> None:
+        entries = [v for v in manifest["videos"] if v["name"] != job.name] + [
             {"name": job.name, "category": job.category, "seed": job.seed, "video": sim.video.name, "labels": sim.labels.name, "frames": sim.n_frames}
         ]
+        manifest["videos"] = sorted(entries, key=lambda v: order.get(v["name"], len(order)))
         write_manifest(manifest_path, manifest)
         results.append(sim)
+
+    if jobs == 1 or len(todo) <= 1:
+        for job in todo:
+            sim = simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
+                                 image_size=recipe.image_size, plant=recipe.plant,
+                                 progress=(lambda n=1, **kw: progress(n, **{k: v for k, v in kw.items() if k != "total"})) if progress else None)
+            record(job, sim)
+    else:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        # spawn, not fork: the parent may hold threads (a progress bar, BLAS) that a fork would copy mid-state.
+        with cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(_render_job, out_dir, job, recipe): job for job in todo}
+            try:
+                for fut in cf.as_completed(futures):
+                    record(futures[fut], fut.result())
+                    if progress:
+                        progress(frames_per_video)
+            except BaseException:
+                # Ctrl-C or a failed video: keep what is done (the manifest has it), drop what is queued.
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    results.sort(key=lambda s: order.get(s.video.stem, len(order)))
     return results
