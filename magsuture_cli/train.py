@@ -10,7 +10,7 @@ import click
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Run / model directory to write.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
               help="YAML whose keys mirror these options (preset, epochs, batch_size, lr, folds, fold, test_videos, seed, "
-                   "threads, device, amp, encoder_weights, max_steps, augment: {...}, loss: {...}); flags override it.")
+                   "threads, device, amp, encoder_weights, init_from, max_steps, augment: {...}, loss: {...}); flags override it.")
 @click.option("--preset", default=None, help="Network configuration: paper (smp Unet mobilenet_v2), fast, tiny.  [default: paper]")
 @click.option("--epochs", type=int, default=None, help="Epochs.  [default: 20]")
 @click.option("--batch-size", type=int, default=None, help="Batch size.  [default: 4]")
@@ -28,6 +28,8 @@ import click
 @click.option("--amp/--no-amp", default=None, help="Mixed precision (fp16 on CUDA, bf16 on CPU).")
 @click.option("--encoder-weights", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Local torchvision-format ImageNet MobileNetV2 state_dict to start the encoder from.")
+@click.option("--init-from", type=click.Path(file_okay=False, exists=True), default=None,
+              help="Start from the weights of this model directory (fine-tuning; the network must match). Fresh optimiser and step count.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
 @click.option("--import-smp", "import_smp", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Instead of training: convert a segmentation_models_pytorch checkpoint of Unet('mobilenet_v2') into --out.")

@@ -96,6 +96,27 @@ def test_a_resumed_run_takes_its_own_learning_rate_and_loss(tmp_path):
     assert ckpt["config"]["loss"]["mask_bce_weight"] == 1.0
 
 
+def test_init_from_starts_at_another_models_weights(tmp_path):
+    # Fine-tuning: run 2 starts where model 1 ended (a vanishing lr keeps it there), not at a fresh init.
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=2, per_video=2)
+    base = TrainConfig(preset="tiny", epochs=1, batch_size=2, lr=1e-2, max_steps=2, optimizer="adam", seed=1)
+    train_model(ds, tmp_path / "first", base)
+    still = TrainConfig(**{**base.__dict__, "lr": 1e-30, "max_steps": 1, "seed": 2})
+    train_model(ds, tmp_path / "tuned", TrainConfig(**{**still.__dict__, "init_from": str(tmp_path / "first")}))
+    train_model(ds, tmp_path / "fresh", still)
+    first, tuned, fresh = (dict(load_model(tmp_path / n).named_parameters()) for n in ("first", "tuned", "fresh"))
+    for name, p in first.items():
+        torch.testing.assert_close(tuned[name], p, rtol=0, atol=1e-3)  # weights.pt may hold float16
+    assert any((fresh[n] - p).abs().max() > 1e-2 for n, p in first.items())
+
+
+def test_init_from_a_different_network_is_refused(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
+    train_model(ds, tmp_path / "tiny", TrainConfig(preset="tiny", max_steps=1, batch_size=2))
+    with pytest.raises(InputError, match="init-from"):
+        train_model(ds, tmp_path / "other", TrainConfig(preset="tiny", encoder_width=0.5, max_steps=1, init_from=str(tmp_path / "tiny")))
+
+
 def test_resume_without_checkpoint_is_refused(tmp_path):
     ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
     with pytest.raises(InputError, match="no checkpoint"):

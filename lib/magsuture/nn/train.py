@@ -81,6 +81,10 @@ class TrainConfig:
         Mixed precision: fp16 autocast on CUDA, bf16 on CPU.
     encoder_weights : str or None
         A local torchvision-format ImageNet MobileNetV2 state_dict for the encoder.
+    init_from : str or None
+        An msx model directory whose weights start the run (fine-tuning, e.g. the shipped
+        model on a lab's own labelled videos); its network must match this run's. The
+        optimiser, step and epoch start afresh. Ignored by ``resume`` (the checkpoint wins).
     eval_every : int
         Evaluate on the held-out videos every this many epochs (and at the end).
     checkpoint_every_s : float
@@ -103,6 +107,7 @@ class TrainConfig:
     device: str = "auto"
     amp: bool = False
     encoder_weights: str | None = None
+    init_from: str | None = None
     eval_every: int = 5
     checkpoint_every_s: float = 120.0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
@@ -386,6 +391,14 @@ def train_model(
             from magsuture.nn.encoder import load_encoder_weights
 
             load_encoder_weights(model.encoder, config.encoder_weights)
+        if config.init_from and not resume:
+            from magsuture.nn.io import load_model
+
+            start = load_model(config.init_from)
+            if start.config.to_dict() != net_config.to_dict():
+                raise InputError(f"--init-from {config.init_from}: its network {start.config.to_dict()} is not this run's {net_config.to_dict()}")
+            model.load_state_dict(start.state_dict())
+            log.info("starting from the weights of %s", config.init_from)
         model.to(device)
         optimizer = (torch.optim.RMSprop if config.optimizer == "rmsprop" else torch.optim.Adam)(model.parameters(), lr=config.lr)
         rng = np.random.default_rng(config.seed + rank)
