@@ -126,10 +126,18 @@ def simulate_video(
     return SimulatedVideo(out, labels_file, n, category, seed)
 
 
-def _render_job(out_dir: Path, job: Any, recipe: Recipe) -> SimulatedVideo:
-    """One recipe video (a module-level function, so a worker process can run it)."""
-    return simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
-                          image_size=recipe.image_size, plant=recipe.plant)
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _render_indexed(args: tuple[Path, Any, Recipe]) -> tuple[Any, SimulatedVideo]:
+    """One recipe video in a worker process: ``(job, result)``."""
+    out_dir, job, recipe = args
+    sim = simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
+                         image_size=recipe.image_size, plant=recipe.plant)
+    return job, sim
 
 
 def simulate_dataset(
@@ -195,20 +203,20 @@ def simulate_dataset(
                                  progress=(lambda n=1, **kw: progress(n, **{k: v for k, v in kw.items() if k != "total"})) if progress else None)
             record(job, sim)
     else:
-        import concurrent.futures as cf
         import multiprocessing as mp
 
         # spawn, not fork: the parent may hold threads (a progress bar, BLAS) that a fork would copy mid-state.
-        with cf.ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(_render_job, out_dir, job, recipe): job for job in todo}
+        # Workers ignore SIGINT: Ctrl-C reaches the whole process group, and only this process decides.
+        with mp.get_context("spawn").Pool(min(jobs, len(todo)), initializer=_ignore_sigint) as pool:
             try:
-                for fut in cf.as_completed(futures):
-                    record(futures[fut], fut.result())
+                for job, sim in pool.imap_unordered(_render_indexed, [(out_dir, job, recipe) for job in todo]):
+                    record(job, sim)
                     if progress:
                         progress(frames_per_video)
             except BaseException:
-                # Ctrl-C or a failed video: keep what is done (the manifest has it), drop what is queued.
-                pool.shutdown(wait=False, cancel_futures=True)
+                # Ctrl-C, SIGTERM or a failed video: what is done is in the manifest; the videos in
+                # progress are dropped (never listed, so a resumed run renders them again).
+                pool.terminate()
                 raise
     results.sort(key=lambda s: order.get(s.video.stem, len(order)))
     return results
