@@ -174,3 +174,30 @@ def test_refuses_bad_options():
         TrackerConfig(flip_threshold_deg=45.0)
     with pytest.raises(ConfigError, match="position_std_mm"):
         TrackerConfig(position_std_mm=-1.0)
+
+
+def test_a_track_started_flipped_is_outvoted_by_mostly_right_measurements():
+    # The network names the right end in two frames of three, never 15 in a row:
+    # the consecutive rule alone would keep the wrong track for ever.
+    tracker = Tracker(DISH, TrackerConfig(flip_window=12, flip_majority=0.6), needle_length_mm=L)
+    tracker.update(measured([0, 0], math.pi), 0.0)  # started on a flipped frame
+    outs = []
+    for k in range(1, 40):
+        theta = math.pi if k % 3 == 0 else 0.0
+        outs.append(tracker.update(measured([0, 0], theta), k * DT))
+    switched = next(i for i, o in enumerate(outs) if o.reseeded)
+    assert switched < 12
+    assert all(abs(angle_difference(o.pose.theta, 0.0)) < 1e-6 for o in outs[switched:])
+    assert sum(o.flipped for o in outs[switched + 1 :]) == sum(1 for k in range(switched + 2, 40) if k % 3 == 0)
+
+
+def test_a_right_track_is_not_outvoted_by_occasional_flips():
+    tracker = Tracker(DISH, TrackerConfig(flip_window=12, flip_majority=0.6), needle_length_mm=L)
+    outs = [tracker.update(measured([0, 0], math.pi if k % 3 == 0 and k else 0.0), k * DT) for k in range(60)]
+    assert not any(o.reseeded for o in outs[1:])
+    assert all(abs(angle_difference(o.pose.theta, 0.0)) < 1e-6 for o in outs)
+
+
+def test_refuses_a_minority_flip_majority():
+    with pytest.raises(ConfigError, match="flip_majority"):
+        TrackerConfig(flip_majority=0.3)
