@@ -176,28 +176,45 @@ def test_refuses_bad_options():
         TrackerConfig(position_std_mm=-1.0)
 
 
-def test_a_track_started_flipped_is_outvoted_by_mostly_right_measurements():
+def test_a_track_started_flipped_gives_in_to_mostly_right_measurements():
     # The network names the right end in two frames of three, never 15 in a row:
-    # the consecutive rule alone would keep the wrong track for ever.
-    tracker = Tracker(DISH, TrackerConfig(flip_window=12, flip_majority=0.6), needle_length_mm=L)
+    # a rule on flips in a row alone would keep the wrong track for ever.
+    tracker = Tracker(DISH, TrackerConfig(flip_max_consecutive=15), needle_length_mm=L)
     tracker.update(measured([0, 0], math.pi), 0.0)  # started on a flipped frame
     outs = []
-    for k in range(1, 40):
+    for k in range(1, 80):
         theta = math.pi if k % 3 == 0 else 0.0
         outs.append(tracker.update(measured([0, 0], theta), k * DT))
     switched = next(i for i, o in enumerate(outs) if o.reseeded)
-    assert switched < 12
+    # Net one disagreement per three frames: the balance reaches -15 after 15 triples.
+    assert 40 <= switched <= 46
     assert all(abs(angle_difference(o.pose.theta, 0.0)) < 1e-6 for o in outs[switched:])
-    assert sum(o.flipped for o in outs[switched + 1 :]) == sum(1 for k in range(switched + 2, 40) if k % 3 == 0)
+    assert not any(o.reseeded for o in outs[switched + 1 :])
 
 
-def test_a_right_track_is_not_outvoted_by_occasional_flips():
-    tracker = Tracker(DISH, TrackerConfig(flip_window=12, flip_majority=0.6), needle_length_mm=L)
-    outs = [tracker.update(measured([0, 0], math.pi if k % 3 == 0 and k else 0.0), k * DT) for k in range(60)]
+def test_a_right_track_is_not_moved_by_occasional_flips():
+    tracker = Tracker(DISH, TrackerConfig(), needle_length_mm=L)
+    outs = [tracker.update(measured([0, 0], math.pi if k % 3 == 0 and k else 0.0), k * DT) for k in range(300)]
     assert not any(o.reseeded for o in outs[1:])
     assert all(abs(angle_difference(o.pose.theta, 0.0)) < 1e-6 for o in outs)
 
 
-def test_refuses_a_minority_flip_majority():
-    with pytest.raises(ConfigError, match="flip_majority"):
-        TrackerConfig(flip_majority=0.3)
+@pytest.mark.parametrize("block, gives_in", [(100, False), (140, True)])
+def test_a_confirmed_track_outlasts_a_block_of_flipped_frames(block, gives_in):
+    # 200 frames of agreement (support capped at 120), then the network names the
+    # wrong end for a stretch: the track holds unless the stretch outweighs
+    # support plus flip_max_consecutive (120 + 15 = 135 frames).
+    tracker = Tracker(DISH, TrackerConfig(flip_support_cap=120, flip_max_consecutive=15), needle_length_mm=L)
+    for k in range(200):
+        tracker.update(measured([0, 0], 0.0), k * DT)
+    outs = [tracker.update(measured([0, 0], math.pi), (200 + k) * DT) for k in range(block)]
+    assert any(o.reseeded for o in outs) is gives_in
+    if gives_in:
+        assert next(i for i, o in enumerate(outs) if o.reseeded) == 134
+    else:
+        assert all(o.flipped and abs(angle_difference(o.pose.theta, 0.0)) < 1e-6 for o in outs)
+
+
+def test_refuses_a_negative_support_cap():
+    with pytest.raises(ConfigError, match="flip_support_cap"):
+        TrackerConfig(flip_support_cap=-1)

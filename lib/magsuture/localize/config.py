@@ -136,8 +136,7 @@ class LocalizerConfig:
     flip_threshold_deg: float = _TRACKER_DEFAULTS.flip_threshold_deg
     flip_memory_s: float = _TRACKER_DEFAULTS.flip_memory_s
     flip_max_consecutive: int = _TRACKER_DEFAULTS.flip_max_consecutive
-    flip_window: int = _TRACKER_DEFAULTS.flip_window
-    flip_majority: float = _TRACKER_DEFAULTS.flip_majority
+    flip_support_cap: int = _TRACKER_DEFAULTS.flip_support_cap
     kalman: bool = _TRACKER_DEFAULTS.kalman
     position_std_mm: float = _TRACKER_DEFAULTS.position_std_mm
     theta_std_deg: float = _TRACKER_DEFAULTS.theta_std_deg

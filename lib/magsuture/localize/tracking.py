@@ -5,13 +5,15 @@ Flip correction (paper Sec. V-B): the heading cannot turn by anything close to
 5 deg per frame at 60 frames/s), so a measured heading more than
 ``flip_threshold_deg`` (default 120) away from the track's is the network
 naming the wrong end, and is turned back; the centre stays, tip and tail swap.
-If the measurements disagree with the track for ``flip_max_consecutive``
-frames in a row (default 15), or in more than ``flip_majority`` (default 0.6)
-of the last ``flip_window`` detections (default 30; at least half the window
-seen), the track is the one that is wrong (it was started on a flipped frame):
-the measurement is believed and the track re-seeded. The majority rule is what
-catches a track started wrong when the network's heading bits are right most of
-the time but not 15 frames in a row.
+The track keeps a balance of evidence: each measurement that agrees with it
+adds one (up to ``flip_support_cap``, default 120), each that disagrees takes one
+away. When the balance falls to ``-flip_max_consecutive`` (default 15) the track
+is the one that is wrong (it was started on a flipped frame): the measurement is
+believed and the track re-seeded. A new track thus gives in after 15 flipped
+frames in a row, or more slowly to measurements that are right most of the time;
+a track confirmed for two seconds outlasts a block of up to ~135 wrong frames,
+which is how the network errs (its heading bits go wrong for a stretch of
+headings, not at random frames).
 
 The Kalman filter works in the dish frame (mm, rad) with state
 ``[x, y, theta, vx, vy, omega]``, white-noise acceleration, the heading
@@ -26,7 +28,6 @@ prediction for ``max_coast_frames`` frames, then reports the track lost.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,11 +52,10 @@ class TrackerConfig:
     flip_memory_s : float
         Without a Kalman track, how long the last heading serves as reference.
     flip_max_consecutive : int
-        Flips in a row after which the measurement is believed instead.
-    flip_window : int
-        Detections over which the measurements' agreement with the track is counted.
-    flip_majority : float
-        Fraction of that window which, disagreeing, makes the measurement believed instead.
+        Flips in a row after which a new track (no support) believes the measurement instead.
+    flip_support_cap : int
+        Most support (agreeing measurements net of disagreeing ones) a track keeps;
+        a track needs ``flip_support_cap + flip_max_consecutive`` net flips to give in.
     kalman : bool
         Run the Kalman filter.
     position_std_mm, theta_std_deg : float
@@ -80,8 +80,7 @@ class TrackerConfig:
     flip_threshold_deg: float = 120.0
     flip_memory_s: float = 0.5
     flip_max_consecutive: int = 15
-    flip_window: int = 30
-    flip_majority: float = 0.6
+    flip_support_cap: int = 120
     kalman: bool = True
     position_std_mm: float = 0.5
     theta_std_deg: float = 2.0
@@ -114,9 +113,9 @@ class TrackerConfig:
                 raise ConfigError(f"tracking option {name} must be a positive number, got {getattr(self, name)!r}")
         if not (90.0 <= float(self.flip_threshold_deg) < 180.0):
             raise ConfigError(f"flip_threshold_deg must lie in [90, 180), got {self.flip_threshold_deg!r}")
-        if not (0.5 <= float(self.flip_majority) < 1.0):
-            raise ConfigError(f"flip_majority must lie in [0.5, 1), got {self.flip_majority!r}")
-        for name in ("flip_max_consecutive", "flip_window", "max_coast_frames", "max_rejections"):
+        if int(self.flip_support_cap) < 0:
+            raise ConfigError(f"tracking option flip_support_cap must be at least 0, got {self.flip_support_cap!r}")
+        for name in ("flip_max_consecutive", "max_coast_frames", "max_rejections"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"tracking option {name} must be at least 1, got {getattr(self, name)!r}")
 
@@ -249,8 +248,7 @@ class Tracker:
         self._last_time: float | None = None
         self._last_theta: float | None = None
         self._last_theta_time: float | None = None
-        self._flips = 0
-        self._votes: deque[bool] = deque(maxlen=int(self.config.flip_window))
+        self._balance = 0
         self._coast = 0
         self._rejections = 0
 
@@ -351,22 +349,16 @@ class Tracker:
             return meas, False, False
         ref = self._reference_heading(time_s)
         if ref is None:
-            self._flips = 0
-            self._votes.clear()
+            self._balance = 0
             return meas, False, False
-        disagrees = abs(angle_difference(meas.theta, ref)) > math.radians(c.flip_threshold_deg)
-        self._votes.append(disagrees)
-        if not disagrees:
-            self._flips = 0
+        if abs(angle_difference(meas.theta, ref)) <= math.radians(c.flip_threshold_deg):
+            self._balance = min(self._balance + 1, int(c.flip_support_cap))
             return meas, False, False
-        n_against = sum(self._votes)
-        outvoted = len(self._votes) >= max(2, c.flip_window // 2) and n_against > c.flip_majority * len(self._votes)
-        if self._flips + 1 >= c.flip_max_consecutive or outvoted:
-            # The measurements have disagreed for too long, or too often: the track is the wrong one.
-            self._flips = 0
-            self._votes.clear()
+        self._balance -= 1
+        if self._balance <= -int(c.flip_max_consecutive):
+            # The measurements have outweighed the track: it is the wrong one.
+            self._balance = 0
             return meas, False, True
-        self._flips += 1
         note = (meas.reason + "; " if meas.reason else "") + "heading flipped back by tracking"
         return meas.flipped(reason=note), True, False
 
