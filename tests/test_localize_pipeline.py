@@ -326,6 +326,10 @@ def test_config_from_mapping():
         LocalizerConfig.from_mapping({"mask_threshold": 1.5}, source="loc.yaml")
     with pytest.raises(ConfigError, match="flip_threshold_deg"):
         LocalizerConfig(flip_threshold_deg=10.0)
+    with pytest.raises(ConfigError, match="end_check_continuation"):
+        LocalizerConfig(end_check_continuation=0.0)
+    with pytest.raises(ConfigError, match="end_check_saturation"):
+        LocalizerConfig(end_check_saturation=1.5)
 
 
 def test_imports_without_torch_or_cli_libraries():

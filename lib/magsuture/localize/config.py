@@ -90,6 +90,19 @@ class LocalizerConfig:
         already lie 0.3 +- 0.3 px beyond the true end for a needle-wide bar).
     visibility_threshold : float
         ``tip_visible``/``tail_visible`` above it mean visible (0.5).
+    end_check : bool
+        With both ends visible, look in the frame beyond each end
+        (:mod:`magsuture.localize.end_check`) and, when exactly one is not a real
+        end, place the centre from the other (not in the paper; chosen on the
+        shipped model's held-out training videos, 573 frames: centre RMS A 0.80 ->
+        0.42, B 2.07 -> 1.82, C 1.11 -> 0.95, D 1.04 -> 0.84 mm).
+    end_check_continuation : float
+        An end beyond which the needle's contrast goes on by more than this
+        fraction is doubtful (0.4).
+    end_check_saturation : float
+        An end beyond which more than this fraction of the samples is saturated is doubtful (0.3).
+    end_check_max_shortfall_mm : float
+        Only for a needle seen at most this much shorter than its length (8 mm).
     debias : bool
         Use the bias map (paper: yes).
     debias_alpha : float
@@ -125,6 +138,10 @@ class LocalizerConfig:
     max_length_factor: float | None = None
     endpoint_extension_px: float = 0.0
     visibility_threshold: float = 0.5
+    end_check: bool = True
+    end_check_continuation: float = 0.4
+    end_check_saturation: float = 0.3
+    end_check_max_shortfall_mm: float = 8.0
     debias: bool = True
     debias_alpha: float = DEFAULT_ALPHA
     debias_threshold: float = DEFAULT_THRESHOLD
@@ -160,9 +177,13 @@ class LocalizerConfig:
             raise bad("roi_px", f"a multiple of 32 below input_size ({self.input_size}), or null")
         if self.crop_px is not None and int(self.crop_px) < 1:
             raise bad("crop_px", "a positive number of frame pixels or null")
-        for name in ("mask_threshold", "visibility_threshold", "debias_threshold"):
+        for name in ("mask_threshold", "visibility_threshold", "debias_threshold", "end_check_saturation"):
             if not (0.0 <= float(getattr(self, name)) < 1.0):
                 raise bad(name, "a number in [0, 1)")
+        for name in ("end_check_continuation", "end_check_max_shortfall_mm"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v > 0):
+                raise bad(name, "a positive number")
         for name in (
             "dbscan_eps",
             "ransac_residual_threshold",

@@ -4,7 +4,9 @@ The fitted line leaves two ambiguities. Its direction is known only up to 180
 degrees: ``angle_left`` decides when the line is nearer horizontal, ``angle_up``
 when nearer vertical (:func:`magsuture.frames.heading_consistent_with_bits`).
 Its ends may be the needle's ends or where it vanishes under tissue:
-``tip_visible`` and ``tail_visible`` say which end to trust.
+``tip_visible`` and ``tail_visible`` say which end to trust; when both are
+called visible, the frame may still show that one of them is not the needle's
+end (:mod:`magsuture.localize.end_check`), and the other one places the centre.
 
 Geometry is done in dish millimetres (y up), never in image pixels (v down).
 """
@@ -26,9 +28,9 @@ class CenterBasis:
     BOTH = "both"
     """Both ends visible: the midpoint of the visible ends."""
     TIP = "tip"
-    """Only the tip visible: tip minus half a length along the heading."""
+    """Only the tip visible (or the only end the frame confirms): tip minus half a length along the heading."""
     TAIL = "tail"
-    """Only the tail visible: tail plus half a length along the heading."""
+    """Only the tail visible (or the only end the frame confirms): tail plus half a length along the heading."""
     GUESS = "guess"
     """Neither end visible: the midpoint of the visible ends, a guess."""
 
@@ -75,6 +77,8 @@ def correct_pose(
     *,
     needle_length_mm: float = NEEDLE_LENGTH_MM,
     visibility_threshold: float = 0.5,
+    doubtful: tuple[bool, bool] = (False, False),
+    max_shortfall_mm: float = 8.0,
 ) -> CorrectedPose:
     """Resolve the heading with ``angle_up``/``angle_left`` and place the centre with the visibility bits.
 
@@ -88,6 +92,15 @@ def correct_pose(
         Full needle length.
     visibility_threshold : float
         A visibility output above it means visible.
+    doubtful : (bool, bool)
+        Whether the frame does not confirm ``end_a`` / ``end_b`` as a real end
+        (:func:`magsuture.localize.end_check.doubtful_ends`). With both ends
+        visible, a needle seen shorter than its length and exactly one end
+        doubtful, the centre is placed from the other end.
+    max_shortfall_mm : float
+        Only when the seen needle is at most this much shorter than its length:
+        a needle seen much shorter is likely cut at both ends, and the midpoint
+        is then the safer guess.
 
     Returns
     -------
@@ -101,11 +114,16 @@ def correct_pose(
     # heading_consistent_with_bits returns theta0 or theta0 + pi, wrapped.
     flipped = abs(np.cos(theta - theta0) + 1.0) < 1e-9
     seen_tail, seen_tip = (b, a) if flipped else (a, b)
+    doubt_tail, doubt_tip = (doubtful[1], doubtful[0]) if flipped else (doubtful[0], doubtful[1])
     h = np.array([np.cos(theta), np.sin(theta)])
     half = 0.5 * float(needle_length_mm)
     tip_seen_ok = tip_vis > visibility_threshold
     tail_seen_ok = tail_vis > visibility_threshold
-    if tip_seen_ok and tail_seen_ok:
+    seen_length = float(np.hypot(*(seen_tip - seen_tail)))
+    cut_once = float(needle_length_mm) - float(max_shortfall_mm) < seen_length < float(needle_length_mm)
+    if tip_seen_ok and tail_seen_ok and cut_once and doubt_tail != doubt_tip:
+        basis, center = (CenterBasis.TIP, seen_tip - half * h) if doubt_tail else (CenterBasis.TAIL, seen_tail + half * h)
+    elif tip_seen_ok and tail_seen_ok:
         basis, center = CenterBasis.BOTH, 0.5 * (seen_tip + seen_tail)
     elif tip_seen_ok:
         basis, center = CenterBasis.TIP, seen_tip - half * h

@@ -28,6 +28,7 @@ from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.correction import correct_pose
 from magsuture.localize.debias import BiasMap
+from magsuture.localize.end_check import doubtful_ends
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
 from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
@@ -126,6 +127,7 @@ def analyse_mask(
     *,
     bias: BiasMap | None = None,
     rng: np.random.Generator,
+    frame_bgr: np.ndarray | None = None,
 ) -> MaskAnalysis:
     """The localization and error-correction steps of one mask, with intermediate results.
 
@@ -142,6 +144,9 @@ def analyse_mask(
         Applied (not updated) when given.
     rng : numpy.random.Generator
         For RANSAC.
+    frame_bgr : numpy.ndarray, uint8, shape (H, W, 3), optional
+        The original frame, for the check of the visible ends (``config.end_check``);
+        without it the ends are taken as found.
 
     Returns
     -------
@@ -232,8 +237,24 @@ def analyse_mask(
     ends_net = np.stack([end_lo, end_hi])
     ends_px = geometry.net_to_frame(ends_net)
     ends_mm = geometry.dish.px_to_mm(ends_px)
+    doubtful = (False, False)
+    if config.end_check and frame_bgr is not None:
+        doubtful, _ = doubtful_ends(
+            frame_bgr,
+            ends_px,
+            geometry.dish.px_per_mm,
+            config.needle_diameter_mm,
+            max_continuation=config.end_check_continuation,
+            max_saturated=config.end_check_saturation,
+        )
     corr = correct_pose(
-        ends_mm[0], ends_mm[1], b, needle_length_mm=config.needle_length_mm, visibility_threshold=config.visibility_threshold
+        ends_mm[0],
+        ends_mm[1],
+        b,
+        needle_length_mm=config.needle_length_mm,
+        visibility_threshold=config.visibility_threshold,
+        doubtful=doubtful,
+        max_shortfall_mm=config.end_check_max_shortfall_mm,
     )
     if corr.flipped:
         ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
@@ -435,13 +456,19 @@ class Localizer:
                 outputs[i] = (mask_prob[j : j + 1], bits[j : j + 1])
                 timings[i]["network"] = share
         results = []
-        for i, (_, frame_index, time_s) in enumerate(frames):
-            results.append(self._finish(failures[i], outputs.get(i), int(frame_index), float(time_s), timings[i]))
+        for i, (frame_bgr, frame_index, time_s) in enumerate(frames):
+            results.append(self._finish(failures[i], outputs.get(i), frame_bgr, int(frame_index), float(time_s), timings[i]))
         return results
 
-    def _analyse(self, output: tuple[np.ndarray, np.ndarray], timings: dict[str, float], region: tuple[slice, slice] | None = None) -> PoseEstimate:
+    def _analyse(
+        self,
+        output: tuple[np.ndarray, np.ndarray],
+        timings: dict[str, float],
+        frame_bgr: np.ndarray | None,
+        region: tuple[slice, slice] | None = None,
+    ) -> PoseEstimate:
         """Mask analysis of one network output, then the bias update (inside ``region`` only)."""
-        analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng)
+        analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr)
         self.last_analysis = analysis
         raw = analysis.estimate
         for key, value in raw.timings_ms.items():  # added: a region of interest may analyse twice
@@ -453,14 +480,20 @@ class Localizer:
         return raw
 
     def _finish(
-        self, failure: PoseEstimate | None, output: tuple[np.ndarray, np.ndarray] | None, frame_index: int, time_s: float, timings: dict[str, float]
+        self,
+        failure: PoseEstimate | None,
+        output: tuple[np.ndarray, np.ndarray] | None,
+        frame_bgr: np.ndarray | None,
+        frame_index: int,
+        time_s: float,
+        timings: dict[str, float],
     ) -> LocalizationResult:
         """Post-process one frame's network output (mask analysis, bias update, tracking), in time order."""
         if output is None:
             raw = failure if failure is not None else PoseEstimate.failure(Status.FRAME_ERROR, "no network output")
             self.last_analysis = None
         else:
-            raw = self._analyse(output, timings)
+            raw = self._analyse(output, timings, frame_bgr)
         return self._track(raw, frame_index, time_s, timings)
 
     def _track(self, raw: PoseEstimate, frame_index: int, time_s: float, timings: dict[str, float]) -> LocalizationResult:
@@ -542,7 +575,7 @@ class Localizer:
             mask.fill(0.0)
             mask[0, rows, cols] = np.asarray(mask_roi).reshape(rows.stop - rows.start, cols.stop - cols.start)
             timings["network"] = (clock() - t1) * 1e3
-            raw = self._analyse((mask, bits), timings, region=window)
+            raw = self._analyse((mask, bits), timings, frame_bgr, region=window)
             if raw.detected and not self._cut_by_window(window):
                 self.roi_frames += 1
                 return self._track(raw, int(frame_index), float(time_s), timings)
@@ -550,5 +583,5 @@ class Localizer:
         t2 = clock()
         output = self.runner(pre.batch)
         timings["network"] += (clock() - t2) * 1e3
-        raw = self._analyse(output, timings)
+        raw = self._analyse(output, timings, frame_bgr)
         return self._track(raw, int(frame_index), float(time_s), timings)
