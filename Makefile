@@ -16,7 +16,7 @@ DATA ?= data
 MODEL ?= models/msx-fast-sim
 TRAIN_SIZE ?= 256
 
-.PHONY: help venv test test-all demo clean bench data masks model eval servo-eval
+.PHONY: help venv test test-all demo clean bench data masks model model-wide eval servo-eval
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -39,9 +39,10 @@ test-all: $(STAMP) ## Run every test, slow ones included
 demo: $(STAMP) ## Run the main job end to end on the shipped defaults
 	bash scripts/demo.sh $(OUT)/demo
 
-data: $(DATA)/sim-train/manifest.yaml ## Render the training videos of datasets/sim-train.yaml (resumable)
-$(DATA)/sim-train/manifest.yaml: datasets/sim-train.yaml | $(STAMP)
-	$(MSX) simulate dataset --recipe $< --out $(DATA)/sim-train
+JOBS ?= 2
+data: $(DATA)/sim-train/manifest.yaml ## Render the training videos of datasets/sim-train.yaml (resumable; JOBS=N worker processes)
+$(DATA)/%/manifest.yaml: datasets/%.yaml | $(STAMP)
+	$(MSX) simulate dataset --recipe $< --out $(DATA)/$* --jobs $(JOBS)
 
 masks: $(DATA)/sim-train-$(TRAIN_SIZE).h5 ## Build the training set (dataset.h5) from the rendered labels
 $(DATA)/sim-train-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml
@@ -60,6 +61,18 @@ $(MODEL)/model.yaml: $(DATA)/sim-train-$(TRAIN_SIZE).h5
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 1e-3 --max-steps $(MODEL_STEPS_1)
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 1e-3 --max-steps $(MODEL_STEPS_2) --resume --amp --mask-bce-weight 1
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 3e-4 --max-steps $(MODEL_STEPS_3) --resume --amp --mask-bce-weight 1
+
+# An experiment, not the shipped model (README, Results): the shipped model fine-tuned on
+# sim-train plus 800 one-second scenes (datasets/sim-train-wide.yaml), its held-out videos kept
+# held out (datasets/finetune-wide.yaml): 4. lr 3e-4, fresh Adam; 5. lr 1e-4 to settle.
+WIDE := $(DATA)/runs/$(notdir $(MODEL))-wide
+TUNE_ARGS = --preset fast --config datasets/finetune-wide.yaml --epochs 40 --optimizer adam --threads 2 --seed 0 --name $(notdir $(WIDE)) --amp --mask-bce-weight 1
+$(DATA)/sim-train-all-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml $(DATA)/sim-train-wide/manifest.yaml
+	$(MSX) build-masks $(DATA)/sim-train/*.labels.h5 $(DATA)/sim-train-wide/*.labels.h5 --out $@ --size $(TRAIN_SIZE) --fps 0 --preview 8
+model-wide: $(WIDE)/model.yaml ## Experiment: fine-tune the shipped model on 800 more rendered scenes (~1.5 h on 2 cores)
+$(WIDE)/model.yaml: $(DATA)/sim-train-all-$(TRAIN_SIZE).h5 datasets/finetune-wide.yaml
+	$(MSX) train $< --out $(WIDE) $(TUNE_ARGS) --lr 3e-4 --max-steps 8000 --init-from $(MODEL)
+	$(MSX) train $< --out $(WIDE) $(TUNE_ARGS) --lr 1e-4 --max-steps 10000 --resume
 
 eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml) and score them the paper's way
 	$(MSX) simulate dataset --recipe datasets/sim-eval.yaml --out $(DATA)/sim-eval
