@@ -98,7 +98,7 @@ def test_the_pipeline_finds_the_centre_when_the_mask_loses_the_tail():
     mask = np.zeros((256, 256), np.float32)
     cv2.fillPoly(mask, [np.round(np.array([a + n, b + n, b - n, a - n]) * 256).astype(np.int32)], 1.0, shift=8)
     with_frame = analyse_mask(mask, bits_for(theta), GEO, rng=rng, frame_bgr=img).estimate
-    assert with_frame.basis == "tip"
+    assert with_frame.basis == "tip" and "does not confirm the tail's end" in with_frame.reason
     assert np.linalg.norm(with_frame.center_mm - center) < 0.4
     blind = analyse_mask(mask, bits_for(theta), GEO, rng=rng).estimate  # no frame: the paper's midpoint
     assert blind.basis == "both" and np.linalg.norm(blind.center_mm - center) > 1.5

@@ -26,7 +26,7 @@ from magsuture.errors import InputError
 from magsuture.frames import DishCalibration
 from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
-from magsuture.localize.correction import correct_pose
+from magsuture.localize.correction import CenterBasis, correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
@@ -260,6 +260,9 @@ def analyse_mask(
         ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
     if corr.guessed:
         status, reason = Status.BOTH_ENDS_HIDDEN_GUESS, "neither end visible: centre is the midpoint of the visible part"
+    elif any(doubtful) and corr.basis != CenterBasis.BOTH and min(b[2], b[3]) > config.visibility_threshold:
+        cut = "tail" if corr.basis == CenterBasis.TIP else "tip"
+        status, reason = Status.OK, f"centre placed from the {corr.basis}: the frame does not confirm the {cut}'s end"
     else:
         status, reason = Status.OK, ""
     t6 = clock()
