@@ -343,3 +343,36 @@ def test_imports_without_torch_or_cli_libraries():
         "import magsuture.localize, magsuture.localize.pipeline\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+class BlindToHorizontalRunner:
+    """A fake network that misses the planted needle in the input as given and finds it turned by 90 degrees."""
+
+    def __init__(self, center_mm, theta):
+        self.theta = theta
+        self.mask = draw_needle(empty(), center_mm, theta)
+        self.inputs = []
+
+    def __call__(self, batch):
+        self.inputs.append(batch.copy())
+        turned = len(self.inputs) > 1 and np.array_equal(batch, np.rot90(self.inputs[0], k=1, axes=(-2, -1)))
+        if not turned:
+            return np.zeros((1, S, S), np.float32), bits_for(self.theta)[None]
+        # What a network sees in the turned input: the mask turned, the heading + 90 deg.
+        return np.rot90(self.mask, k=1)[None].copy(), bits_for(self.theta + math.pi / 2)[None]
+
+
+@pytest.mark.parametrize("theta_deg", [3.0, 176.0, -8.0])
+def test_a_needle_missed_as_given_is_found_in_the_turned_input(theta_deg):
+    theta = math.radians(theta_deg)
+    center = np.array([-12.0, 4.0])
+    frame = np.full((1024, 1280, 3), 128, np.uint8)
+    runner = BlindToHorizontalRunner(center, theta)
+    loc = Localizer(DISH, runner, LocalizerConfig(tracking=False), rng=np.random.default_rng(0))
+    est = loc.process(frame, 0, 0.0).raw
+    assert len(runner.inputs) == 2  # one more pass, on the failed frame only
+    assert est.status == Status.OK and "turned by 90 deg" in est.reason
+    assert np.linalg.norm(est.center_mm - center) < 0.2
+    assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)  # the bits were turned back too
+    off = Localizer(DISH, BlindToHorizontalRunner(center, theta), LocalizerConfig(tracking=False, rotate_retry=False), rng=np.random.default_rng(0))
+    assert off.process(frame, 0, 0.0).raw.status == Status.NO_MASK_PIXELS

@@ -90,6 +90,12 @@ class LocalizerConfig:
         already lie 0.3 +- 0.3 px beyond the true end for a needle-wide bar).
     visibility_threshold : float
         ``tip_visible``/``tail_visible`` above it mean visible (0.5).
+    rotate_retry : bool
+        When the network finds no needle in a frame, run it once more on the
+        input turned by 90 degrees and use what it finds there (the shipped
+        model misses needles lying within ~10 degrees of the image's x axis, and
+        finds the same needle turned upright). One more network pass, on failed
+        frames only.
     end_check : bool
         With both ends visible, look in the frame beyond each end
         (:mod:`magsuture.localize.end_check`) and, when exactly one is not a real
@@ -138,6 +144,7 @@ class LocalizerConfig:
     max_length_factor: float | None = None
     endpoint_extension_px: float = 0.0
     visibility_threshold: float = 0.5
+    rotate_retry: bool = True
     end_check: bool = True
     end_check_continuation: float = 0.4
     end_check_saturation: float = 0.3

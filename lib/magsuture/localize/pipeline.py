@@ -110,6 +110,35 @@ def _as_bits(bits: np.ndarray) -> np.ndarray:
     return b
 
 
+_RETRY_STATUSES = (Status.NO_MASK_PIXELS, Status.NO_CLUSTER, Status.RANSAC_FAILED, Status.TOO_FEW_INLIERS)
+"""Failures after which the input is looked at again, turned (not a frame that could not be read)."""
+
+
+def unrotate_output(output: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The network's output on an input turned 90 degrees counter-clockwise, brought back.
+
+    The mask is turned back (exactly: the input is square). A heading ``theta`` in
+    the turned image is ``theta + 90 deg`` in the real one, so the turned
+    ``angle_up`` (sin > 0) is the real "pointing right" and the turned
+    ``angle_left`` (cos < 0) the real ``angle_up``; the visibility bits do not turn.
+
+    Parameters
+    ----------
+    output : (mask_prob (1, [1,] S, S), bits (1, 4))
+
+    Returns
+    -------
+    (mask_prob (1, [1,] S, S), bits (1, 4)) in the unturned input's frame.
+    """
+    mask, bits = (np.asarray(x) for x in output)
+    mask = np.ascontiguousarray(np.rot90(mask, k=-1, axes=(-2, -1)))
+    b = np.array(bits, dtype=np.float32).reshape(-1, 4).copy()
+    up_turned, left_turned = b[:, 0].copy(), b[:, 1].copy()
+    b[:, 0] = left_turned
+    b[:, 1] = 1.0 - up_turned
+    return mask, b
+
+
 def _segment_band(points: np.ndarray, a: np.ndarray, b: np.ndarray, half_width: float) -> np.ndarray:
     """Which points (N, 2) lie within ``half_width`` of the segment a-b."""
     ab = b - a
@@ -460,7 +489,8 @@ class Localizer:
                 timings[i]["network"] = share
         results = []
         for i, (frame_bgr, frame_index, time_s) in enumerate(frames):
-            results.append(self._finish(failures[i], outputs.get(i), frame_bgr, int(frame_index), float(time_s), timings[i]))
+            net_input = pres[i].batch if pres[i] is not None else None
+            results.append(self._finish(failures[i], outputs.get(i), frame_bgr, int(frame_index), float(time_s), timings[i], net_input))
         return results
 
     def _analyse(
@@ -469,9 +499,23 @@ class Localizer:
         timings: dict[str, float],
         frame_bgr: np.ndarray | None,
         region: tuple[slice, slice] | None = None,
+        net_input: np.ndarray | None = None,
     ) -> PoseEstimate:
-        """Mask analysis of one network output, then the bias update (inside ``region`` only)."""
+        """Mask analysis of one network output, then the bias update (inside ``region`` only).
+
+        With ``net_input`` (the whole-dish input batch of one frame) and ``config.rotate_retry``,
+        a frame in which no needle was found is looked at again turned by 90 degrees.
+        """
         analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr)
+        if self.config.rotate_retry and net_input is not None and analysis.estimate.status in _RETRY_STATUSES:
+            t0 = time.perf_counter()
+            turned = self.runner(np.ascontiguousarray(np.rot90(net_input, k=1, axes=(-2, -1))))
+            timings["network"] = timings.get("network", 0.0) + (time.perf_counter() - t0) * 1e3
+            mask_back, bits_back = unrotate_output(turned)
+            retry = analyse_mask(mask_back, bits_back, self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr)
+            if retry.estimate.detected:
+                note = (retry.estimate.reason + "; " if retry.estimate.reason else "") + "found in the input turned by 90 deg"
+                analysis = replace(retry, estimate=replace(retry.estimate, reason=note))
         self.last_analysis = analysis
         raw = analysis.estimate
         for key, value in raw.timings_ms.items():  # added: a region of interest may analyse twice
@@ -490,13 +534,14 @@ class Localizer:
         frame_index: int,
         time_s: float,
         timings: dict[str, float],
+        net_input: np.ndarray | None = None,
     ) -> LocalizationResult:
         """Post-process one frame's network output (mask analysis, bias update, tracking), in time order."""
         if output is None:
             raw = failure if failure is not None else PoseEstimate.failure(Status.FRAME_ERROR, "no network output")
             self.last_analysis = None
         else:
-            raw = self._analyse(output, timings, frame_bgr)
+            raw = self._analyse(output, timings, frame_bgr, net_input=net_input)
         return self._track(raw, frame_index, time_s, timings)
 
     def _track(self, raw: PoseEstimate, frame_index: int, time_s: float, timings: dict[str, float]) -> LocalizationResult:
@@ -586,5 +631,5 @@ class Localizer:
         t2 = clock()
         output = self.runner(pre.batch)
         timings["network"] += (clock() - t2) * 1e3
-        raw = self._analyse(output, timings, frame_bgr)
+        raw = self._analyse(output, timings, frame_bgr, net_input=pre.batch)
         return self._track(raw, int(frame_index), float(time_s), timings)
