@@ -53,6 +53,9 @@ class CorrectedPose:
         A :class:`CenterBasis` value.
     flipped : bool
         Whether the bits reversed the line's first direction (``end_a -> end_b``).
+    unconfirmed_end : str
+        ``"tip"`` or ``"tail"`` when both ends were called visible but the frame did
+        not confirm this one, so the centre was placed from the other; else ``""``.
     """
 
     center_mm: np.ndarray
@@ -63,6 +66,7 @@ class CorrectedPose:
     seen_tail_mm: np.ndarray
     basis: str
     flipped: bool
+    unconfirmed_end: str = ""
 
     @property
     def guessed(self) -> bool:
@@ -121,8 +125,10 @@ def correct_pose(
     tail_seen_ok = tail_vis > visibility_threshold
     seen_length = float(np.hypot(*(seen_tip - seen_tail)))
     cut_once = float(needle_length_mm) - float(max_shortfall_mm) < seen_length < float(needle_length_mm)
+    unconfirmed = ""
     if tip_seen_ok and tail_seen_ok and cut_once and doubt_tail != doubt_tip:
         basis, center = (CenterBasis.TIP, seen_tip - half * h) if doubt_tail else (CenterBasis.TAIL, seen_tail + half * h)
+        unconfirmed = "tail" if doubt_tail else "tip"
     elif tip_seen_ok and tail_seen_ok:
         basis, center = CenterBasis.BOTH, 0.5 * (seen_tip + seen_tail)
     elif tip_seen_ok:
@@ -141,4 +147,5 @@ def correct_pose(
         seen_tail_mm=seen_tail.copy(),
         basis=basis,
         flipped=bool(flipped),
+        unconfirmed_end=unconfirmed,
     )

@@ -92,18 +92,21 @@ def end_evidence(image: np.ndarray, end_px: np.ndarray, outward_px: np.ndarray, 
     e = np.asarray(end_px, dtype=float)
     w = float(needle_width_mm) * float(px_per_mm)
 
-    def band(along_mm: tuple[float, float], across_widths: tuple[float, ...]) -> np.ndarray:
-        t = np.arange(along_mm[0], along_mm[1], _STEP_MM) * float(px_per_mm)
-        s = np.asarray(across_widths) * w
-        pts = e + t[:, None, None] * d + s[None, :, None] * n
-        return _sample(img, pts)
-
-    inside_axis, inside_side = band(_INSIDE_MM, _AXIS_WIDTHS), band(_INSIDE_MM, _SIDE_WIDTHS)
-    outside_axis, outside_side = band(_OUTSIDE_MM, _AXIS_WIDTHS), band(_OUTSIDE_MM, _SIDE_WIDTHS)
+    # One bilinear lookup for every sample: rows are the positions along the line
+    # (inside, then beyond the end), columns the offsets across it (axis, then sides).
+    t_in = np.arange(*_INSIDE_MM, _STEP_MM)
+    t_out = np.arange(*_OUTSIDE_MM, _STEP_MM)
+    t = np.concatenate([t_in, t_out]) * float(px_per_mm)
+    s = np.asarray(_AXIS_WIDTHS + _SIDE_WIDTHS) * w
+    colours = _sample(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
+    n_in, n_axis = len(t_in), len(_AXIS_WIDTHS)
+    inside_axis, inside_side = colours[:n_in, :n_axis].reshape(-1, colours.shape[2]), colours[:n_in, n_axis:].reshape(-1, colours.shape[2])
+    outside = colours[n_in:]
+    outside_axis, outside_side = outside[:, :n_axis].reshape(-1, colours.shape[2]), outside[:, n_axis:].reshape(-1, colours.shape[2])
     # Medians: a bubble or a speck in one band must not decide.
     own = float(np.linalg.norm(np.median(inside_axis, axis=0) - np.median(inside_side, axis=0)))
     beyond = float(np.linalg.norm(np.median(outside_axis, axis=0) - np.median(outside_side, axis=0)))
-    saturated = float(np.mean(np.concatenate([outside_axis, outside_side]).max(axis=1) >= _SATURATED))
+    saturated = float(np.mean(outside.max(axis=2) >= _SATURATED))
     return EndEvidence(continuation=beyond / max(own, 1e-6), saturated=saturated, contrast=own)
 
 

@@ -26,7 +26,7 @@ from magsuture.errors import InputError
 from magsuture.frames import DishCalibration
 from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
-from magsuture.localize.correction import CenterBasis, correct_pose
+from magsuture.localize.correction import correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
@@ -130,13 +130,12 @@ def unrotate_output(output: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, 
     -------
     (mask_prob (1, [1,] S, S), bits (1, 4)) in the unturned input's frame.
     """
-    mask, bits = (np.asarray(x) for x in output)
-    mask = np.ascontiguousarray(np.rot90(mask, k=-1, axes=(-2, -1)))
-    b = np.array(bits, dtype=np.float32).reshape(-1, 4).copy()
-    up_turned, left_turned = b[:, 0].copy(), b[:, 1].copy()
-    b[:, 0] = left_turned
-    b[:, 1] = 1.0 - up_turned
-    return mask, b
+    mask = np.ascontiguousarray(np.rot90(np.asarray(output[0]), k=-1, axes=(-2, -1)))
+    turned = np.asarray(output[1], dtype=np.float32).reshape(-1, 4)
+    bits = turned.copy()
+    bits[:, 0] = turned[:, 1]
+    bits[:, 1] = 1.0 - turned[:, 0]
+    return mask, bits
 
 
 def _segment_band(points: np.ndarray, a: np.ndarray, b: np.ndarray, half_width: float) -> np.ndarray:
@@ -289,9 +288,8 @@ def analyse_mask(
         ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
     if corr.guessed:
         status, reason = Status.BOTH_ENDS_HIDDEN_GUESS, "neither end visible: centre is the midpoint of the visible part"
-    elif any(doubtful) and corr.basis != CenterBasis.BOTH and min(b[2], b[3]) > config.visibility_threshold:
-        cut = "tail" if corr.basis == CenterBasis.TIP else "tip"
-        status, reason = Status.OK, f"centre placed from the {corr.basis}: the frame does not confirm the {cut}'s end"
+    elif corr.unconfirmed_end:
+        status, reason = Status.OK, f"centre placed from the {corr.basis}: the frame does not confirm the {corr.unconfirmed_end}'s end"
     else:
         status, reason = Status.OK, ""
     t6 = clock()
