@@ -45,7 +45,8 @@ def make_source(spec: str, path, rig, plant_config, rng, category: str, *, rende
     """``(source, driver or None, dish or None)`` for ``--source``; the simulated source brings its own driver.
 
     With ``render``, the simulated camera draws each frame of a randomised scene of
-    ``category`` (:mod:`magsuture.sim.render`) from the plant's true state, and the dish is
+    ``category`` (:mod:`magsuture.sim.render`) from the plant's true state (in C and D
+    the tissue plate is the path's band, when the path has one), and the dish is
     calibrated on the first frame as a lab would (``msx calibrate-dish``), not taken from
     the scene's ground truth.
     """
@@ -60,6 +61,12 @@ def make_source(spec: str, path, rig, plant_config, rng, category: str, *, rende
             from magsuture.sim.scene import sample_scene
 
             scene = sample_scene(category, rng, image_size=image_size)
+            if path.tissue is not None:
+                # The tissue lies where the path sutures it (categories C and D), not at random.
+                from magsuture.control.planning import tissue_band_polygon
+                from magsuture.sim.scene import with_tissue
+
+                scene = with_tissue(scene, [tissue_band_polygon(path.tissue)], rng)
             renderer = SceneRenderer(scene, rng)
             dish = detect_dish(renderer.static_frame).dish
         camera, driver, _plant = simulated_rig(path, rig, plant_config=plant_config, rng=rng, renderer=renderer)

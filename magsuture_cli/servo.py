@@ -38,16 +38,24 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=6.0, help="Cap on the commanded tip speed, mm/s.")
 @click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
 @click.option("--stale-timeout", "stale_timeout_s", type=float, default=0.5, help="Zero the coils after this long without a trusted localization, s.")
+@click.option("--acquire-frames", type=click.IntRange(min=0), default=5,
+              help="Before the path starts, keep the coils off until this many consecutive localizations agree, near the path's start pose (0: trust the first one anywhere).")
+@click.option("--acquire-timeout", "acquire_timeout_s", type=float, default=3.0, help="Stop if the needle is not acquired at the start within this long, s.")
+@click.option("--acquire-radius", "acquire_radius_mm", type=float, default=5.0, help="How far from the path's start pose the needle may lie (and be looked for), mm.")
+@click.option("--search-radius", "search_radius_mm", type=float, default=5.0,
+              help="While tracking, look for the needle only this close to the pose the dipole model predicts, mm (0: the whole dish).")
 @click.option("--polarity-check/--no-polarity-check", default=True,
               help="Judge which end is the tip from the needle's response to the currents and reverse a swapped track; stop when the localized pose does not respond at all (the paper trusts the network).")
 @click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
-            polarity_check, start_prior) -> None:
+            acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
-    Every stop (end of path, Ctrl-C, stale localization, a pose outside the
+    The coils stay off until the needle is found, steady, at the path's start
+    pose (the acquisition); the path's clock starts then. Every stop (end of
+    path, Ctrl-C, no needle at the start, stale localization, a pose outside the
     workspace, a driver fault) zeroes the coils and is recorded in the log's
     /events; the zeroing command is the log's last row. Exits 1 on a safety stop.
     """
@@ -101,7 +109,9 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         result = run_servo(path, rig, source=cam, sensor=sensor, controller=controller, driver=drv, log_path=log_file,
-                           safety=SafetyConfig(stale_timeout_s=stale_timeout_s),
+                           safety=SafetyConfig(stale_timeout_s=stale_timeout_s, acquire_frames=acquire_frames,
+                                               acquire_timeout_s=acquire_timeout_s, acquire_radius_mm=acquire_radius_mm,
+                                               search_radius_mm=search_radius_mm if search_radius_mm > 0 else None),
                            polarity=PolarityConfig(enabled=polarity_check, start_prior=start_prior),
                            loop=LoopConfig(rate_hz=rate_hz, realtime=realtime or source != "sim", max_seconds=max_seconds),
                            attrs=attrs, progress=progress)

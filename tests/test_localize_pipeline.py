@@ -13,12 +13,14 @@ from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibrati
 from magsuture.localize import (
     STAGE_NAMES,
     BiasMap,
+    Expectation,
     Localizer,
     LocalizerConfig,
     NetGeometry,
     Status,
     TrackStatus,
     analyse_mask,
+    expectation_region,
     localize_mask,
 )
 
@@ -376,3 +378,66 @@ def test_a_needle_missed_as_given_is_found_in_the_turned_input(theta_deg):
     assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)  # the bits were turned back too
     off = Localizer(DISH, BlindToHorizontalRunner(center, theta), LocalizerConfig(tracking=False, rotate_retry=False), rng=np.random.default_rng(0))
     assert off.process(frame, 0, 0.0).raw.status == Status.NO_MASK_PIXELS
+
+
+def test_expectation_region_is_the_stadium_around_the_expected_needle():
+    center, theta, radius = np.array([-6.0, 3.0]), math.radians(35.0), 4.0
+    region = expectation_region(GEO, Expectation(center, theta, radius), NEEDLE_LENGTH_MM)
+    ys, xs = np.nonzero(region)
+    mm = GEO.net_to_mm(np.stack([xs, ys], axis=1).astype(float))
+    tip, tail = needle_endpoints(center, theta)
+    ab = tip - tail
+    t = np.clip((mm - tail) @ ab / (ab @ ab), 0, 1)
+    dist = np.linalg.norm(mm - (tail + t[:, None] * ab), axis=1)
+    px = 1.0 / GEO.net_px_per_mm
+    assert dist.max() <= radius + px
+    # Its area is the stadium's (a rectangle and two half discs), to the pixel.
+    area_mm2 = len(xs) * px**2
+    assert area_mm2 == pytest.approx(2 * radius * NEEDLE_LENGTH_MM + math.pi * radius**2, rel=0.02)
+    with pytest.raises(InputError, match="radius_mm"):
+        Expectation(center, theta, 0.0)
+    with pytest.raises(InputError, match="finite"):
+        Expectation(np.array([np.nan, 0.0]), theta, 1.0)
+
+
+def test_an_expectation_makes_the_localizer_ignore_a_longer_look_alike_elsewhere():
+    needle, theta = np.array([-10.0, -6.0]), math.radians(5.0)
+    look_alike, theta_l = np.array([8.0, 12.0]), math.radians(70.0)
+    mask = draw_needle(empty(), needle, theta, width_mm=0.7 * NEEDLE_DIAMETER_MM)
+    draw_needle(mask, look_alike, theta_l, length_mm=1.3 * NEEDLE_LENGTH_MM, width_mm=1.5 * NEEDLE_DIAMETER_MM)
+    frame = np.full((1024, 1280, 3), 128, np.uint8)
+    runner = ScriptedRunner(lambda k: (mask, bits_for(theta)))
+    loc = Localizer(DISH, runner, LocalizerConfig(tracking=False, end_check=False), rng=np.random.default_rng(0))
+    # Without a prior the bigger look-alike wins (RANSAC's most inliers).
+    assert np.linalg.norm(loc.process(frame, 0, 0.0).raw.center_mm - look_alike) < 3.0
+    # With the pose the loop expects (1.5 mm and 8 deg off), the needle is measured where it is.
+    expect = Expectation(needle + np.array([1.0, 1.1]), theta + math.radians(8.0), 5.0)
+    est = loc.process(frame, 1, 1 / 30, expect=expect).raw
+    assert est.status == Status.OK and np.linalg.norm(est.center_mm - needle) < 0.2
+    assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)
+    # Expected where nothing is: no detection, and the reason says the pixels lay elsewhere.
+    est = loc.process(frame, 2, 2 / 30, expect=Expectation(np.array([10.0, -20.0]), 0.0, 3.0)).raw
+    assert est.status == Status.NO_MASK_PIXELS and "near the expected pose" in est.reason
+    with pytest.raises(InputError, match="expectations"):
+        loc.process_batch([(frame, 3, 0.1)], expectations=[None, None])
+
+
+def test_an_expected_axis_sets_aside_a_bigger_look_alike_crossing_the_gate():
+    # 8 mm of a faint needle show near its tail; a long edge crosses the gate at 60 degrees nearer the tip.
+    expected, theta = np.array([-17.25, -5.0]), 0.0
+    seen = np.array([-25.0, -5.0])
+    mask = draw_needle(empty(), seen, theta, length_mm=8.0)
+    draw_needle(mask, [-10.0, -5.0], math.radians(60.0), length_mm=30.0)
+    frame = np.full((1024, 1280, 3), 128, np.uint8)
+    loc = Localizer(DISH, ScriptedRunner(lambda k: (mask, bits_for(theta))), LocalizerConfig(tracking=False, end_check=False, rotate_retry=False),
+                    rng=np.random.default_rng(0))
+    gate_only = loc.process(frame, 0, 0.0, expect=Expectation(expected, theta, 5.0)).raw
+    assert gate_only.status == Status.OK and abs(angle_difference(2 * gate_only.theta, 2 * math.radians(60.0))) < math.radians(2.0)
+    est = loc.process(frame, 1, 1 / 30, expect=Expectation(expected, theta, 5.0, max_angle_deg=30.0)).raw
+    assert est.status == Status.OK and np.linalg.norm(est.center_mm - seen) < 0.3  # the seen part's midpoint
+    assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)
+    # Nothing along an axis 30 degrees from both: a failure that says why.
+    est = loc.process(frame, 2, 2 / 30, expect=Expectation(expected, math.radians(-30.0), 30.0, max_angle_deg=15.0)).raw
+    assert not est.detected and "no line along the expected axis" in est.reason
+    with pytest.raises(InputError, match="max_angle_deg"):
+        Expectation(expected, theta, 5.0, max_angle_deg=120.0)

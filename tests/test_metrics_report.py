@@ -32,12 +32,13 @@ def fake_rows(kind: str, rng: np.random.Generator, scale: float = 1.0) -> list[d
         for c in columns(kind)[len(KEY_COLUMNS):]:
             if c.startswith("n_"):
                 row[c] = int(rng.integers(0, 100))
-            elif c == "tip_source":
+            elif c in ("tip_source", "stop"):
                 row[c] = "true"
             else:
                 row[c] = float(rng.random() * scale)
         rows.append(row)
-    rows[0][columns(kind)[-2]] = math.nan  # a NaN must survive both files
+    numeric = [c for c in columns(kind) if c not in (*KEY_COLUMNS, "tip_source", "stop")]
+    rows[0][numeric[-1]] = math.nan  # a NaN must survive both files
     return rows
 
 

@@ -82,5 +82,5 @@ def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):
     code = msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal",
                           "--dropout", "0.999", "--seed", "3"])
     assert code == 1
-    assert "servo stopped: no localization since the start" in capsys.readouterr().err
-    assert read_servo_log(log).log["status"][-1] == int(Status.STALE_LOCALIZATION)
+    assert "servo stopped: the needle was not found at the path's start" in capsys.readouterr().err
+    assert read_servo_log(log).log["status"][-1] == int(Status.ACQUISITION_FAILED)

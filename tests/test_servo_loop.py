@@ -60,7 +60,11 @@ def test_a_full_run_tracks_the_path_and_ends_with_zero(tmp_path):
     n = result.ticks
     assert len(log) == n + 1
     np.testing.assert_allclose(np.diff(log.log["t_s"][:-1]), 1 / 30, rtol=1e-9)
-    err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
+    path_rows = log.log["status"][:-1] != Status.ACQUIRING
+    # The needle is acquired in the first acquire_frames ticks, with the coils off.
+    assert np.count_nonzero(~path_rows) == SafetyConfig().acquire_frames - 1
+    np.testing.assert_array_equal(log.log["currents_cmd_A"][:-1][~path_rows], 0.0)
+    err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1][path_rows]
     assert np.sqrt(np.mean(err**2)) == pytest.approx(result.tip_rms_true_mm, rel=1e-6)
     assert log.log["stage_ms"].shape == (n + 1, len(STAGES))
     np.testing.assert_allclose(log.log["currents_read_A"][:-1], log.log["currents_cmd_A"][:-1])
@@ -68,7 +72,8 @@ def test_a_full_run_tracks_the_path_and_ends_with_zero(tmp_path):
     assert '"gain_per_s": 2.0' in log.attrs["gains"] and log.attrs["rate_hz"] == 30.0
     assert log.event_reasons[0].startswith("servo started") and "path done" in log.event_reasons[-1]
     summary = tracking_summary(log)
-    assert summary.ticks == n and summary.stop == "end_of_path"
+    assert summary.ticks == np.count_nonzero(path_rows) and summary.stop == "end_of_path"
+    assert summary.acquisition_s == pytest.approx((SafetyConfig().acquire_frames - 1) / 30)
     assert summary.rms_true_mm == pytest.approx(result.tip_rms_true_mm, rel=1e-9)
     assert summary.localization_rms_mm == 0.0 and summary.detected_fraction == 1.0
     timing = timing_summary(log)
@@ -98,7 +103,8 @@ def test_leaving_the_workspace_zeroes(tmp_path):
     safety = SafetyConfig(workspace_margin_mm=25.0)  # workspace radius 17.5 mm
     result, log, driver, _ = _run(tmp_path, path=path, safety=safety)
     assert result.code == Status.OUTSIDE_WORKSPACE and "needle tip" in result.reason
-    assert result.t_s == pytest.approx((17.5 - 7.0) / 2.0, abs=0.1)
+    acquired = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_ACQUIRED)][0]
+    assert result.t_s - acquired == pytest.approx((17.5 - 7.0) / 2.0, abs=0.1)
     _assert_zeroed_last(log, Status.OUTSIDE_WORKSPACE)
     np.testing.assert_array_equal(driver.applied_A, 0.0)
 
@@ -152,7 +158,9 @@ def test_the_start_prior_names_the_end_at_the_paths_start_the_tip(tmp_path):
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.05
     codes = log.events["code"].tolist()
     assert codes.count(int(Status.POLARITY_REVERSED)) == 1
-    assert log.events["t_s"][codes.index(int(Status.POLARITY_REVERSED))] == 0.0
+    # At the first trusted pose: the tick that acquired the needle.
+    acquired = log.events["t_s"][codes.index(int(Status.NEEDLE_ACQUIRED))]
+    assert log.events["t_s"][codes.index(int(Status.POLARITY_REVERSED))] == acquired > 0.0
 
 
 class _StaticLookAlike(GroundTruthSensor):
@@ -162,8 +170,50 @@ class _StaticLookAlike(GroundTruthSensor):
         return Measurement(np.array([-4.0, 14.0]), 0.3, True)
 
 
+def test_a_look_alike_away_from_the_start_is_never_acquired(tmp_path):
+    result, log, driver, _ = _run(tmp_path, sensor=_StaticLookAlike())
+    assert result.code == Status.ACQUISITION_FAILED
+    assert "not found at the path's start" in result.reason and "from the start pose" in result.reason
+    assert result.t_s == pytest.approx(SafetyConfig().acquire_timeout_s, abs=1 / 30)
+    # No current flowed: every row is the acquisition's (coils off), then the zeroing row.
+    np.testing.assert_array_equal(log.log["currents_cmd_A"], 0.0)
+    assert np.all(log.log["status"][:-1] == int(Status.ACQUIRING))
+    _assert_zeroed_last(log, Status.ACQUISITION_FAILED)
+    assert tracking_summary(log).ticks == 0
+
+
+class _SettlesLate(GroundTruthSensor):
+    """The needle's localization wanders for the first second (the operator's hand), then holds."""
+
+    def measure(self, frame, t_s, expect=None):
+        self.expects.append(expect)
+        m = super().measure(frame, t_s)
+        if t_s < 1.0:
+            return Measurement(m.center_mm + np.array([3.0 * np.sin(20 * t_s), 0.0]), m.theta, True)
+        return m
+
+
+def test_the_path_starts_once_the_needle_is_steady_near_the_start_and_the_search_follows_it(tmp_path):
+    sensor = _SettlesLate()
+    sensor.expects = []
+    result, log, _, _ = _run(tmp_path, sensor=sensor)
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.05
+    acquired = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_ACQUIRED)]
+    assert len(acquired) == 1 and 1.0 <= acquired[0] <= 1.0 + 5 / 30
+    # Before: the start pose's gate; after: the dipole model's prediction with the search radius.
+    first, later = sensor.expects[0], sensor.expects[-1]
+    assert first.radius_mm == SafetyConfig().acquire_radius_mm and later.radius_mm == SafetyConfig().search_radius_mm
+    tip = first.center_mm + 0.5 * RIG.needle_length_m * 1e3 * np.array([np.cos(first.theta), np.sin(first.theta)])
+    np.testing.assert_allclose(tip, PATH.waypoints_mm[0], atol=1e-9)
+    np.testing.assert_allclose(later.center_mm, log.log["center_measured_mm"][-2], atol=0.1)
+    # The reference waits at the start until then.
+    np.testing.assert_allclose(log.log["tip_ref_mm"][log.log["t_s"] < acquired[0]], np.tile(PATH.waypoints_mm[0], (int(np.sum(log.log["t_s"] < acquired[0])), 1)))
+
+
 def test_a_localization_that_does_not_move_with_the_currents_stops_the_loop(tmp_path):
-    result, log, driver, _ = _run(tmp_path, sensor=_StaticLookAlike(), safety=SafetyConfig(max_tracking_error_mm=40.0), plant=PlantConfig())
+    # Acquisition off (the first localization is trusted wherever it is): the polarity monitor catches it.
+    safety = SafetyConfig(max_tracking_error_mm=40.0, acquire_frames=0)
+    result, log, driver, _ = _run(tmp_path, sensor=_StaticLookAlike(), safety=safety, plant=PlantConfig())
     assert result.code == Status.LOCALIZATION_UNRESPONSIVE and "does not move with the currents" in result.reason
     assert 0.5 < result.t_s < 4.0
     _assert_zeroed_last(log, Status.LOCALIZATION_UNRESPONSIVE)

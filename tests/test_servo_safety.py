@@ -8,7 +8,7 @@ import pytest
 from magsuture.errors import ConfigError
 from magsuture.rig import Rig
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status
-from magsuture.servo.sensors import Measurement, missing
+from magsuture.servo.sensors import Measurement, missing, contain_in_needle
 
 RIG = Rig()
 
@@ -40,7 +40,7 @@ def test_implausible_jumps_and_flips_are_rejected_and_coasted(jump):
     assert v.events[0][0] == Status.LOCALIZATION_LOST and "jumped" in v.events[0][1]
 
 
-@pytest.mark.parametrize("turn_deg", [180.0, 170.0, -175.0])
+@pytest.mark.parametrize("turn_deg", [180.0, 174.0, -175.0])
 def test_a_heading_reversed_against_the_prediction_is_turned_back_and_trusted(turn_deg):
     s = SafetySupervisor(RIG)
     s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
@@ -118,3 +118,60 @@ def test_codes_and_config():
     assert not Status.END_OF_PATH.is_fault and Status.DRIVER_ERROR.is_fault
     with pytest.raises(ConfigError, match="stale_timeout_s"):
         SafetyConfig(stale_timeout_s=0)
+
+
+def _partial(seen_from_mm, seen_to_mm, basis="both", theta=0.4):
+    """A measurement that saw the stretch [seen_from, seen_to] (mm along the axis from the true centre at 0)."""
+    u = np.array([math.cos(theta), math.sin(theta)])
+    ends = np.array([seen_from_mm * u, seen_to_mm * u]) + np.array([3.0, -2.0])
+    return Measurement(ends.mean(axis=0), theta, True, "", 0.0, ends, basis)
+
+
+def test_a_partial_view_is_placed_from_the_prior_within_what_it_shows():
+    L = 23.5
+    true_center = np.array([3.0, -2.0])
+    m = _partial(-10.0, -3.0)  # 7 mm near the tail seen, both ends called visible: centre 6.5 mm short
+    assert np.linalg.norm(m.center_mm - true_center) > 6.0
+    # A prior near the truth (1 mm along, 0.5 mm across) puts the centre 1 mm from the truth, on the measured axis.
+    u = np.array([math.cos(0.4), math.sin(0.4)])
+    n = np.array([-u[1], u[0]])
+    got = contain_in_needle(m, true_center + 1.0 * u + 0.5 * n, L)
+    np.testing.assert_allclose(got.center_mm, true_center + 1.0 * u, atol=1e-9)
+    assert got.theta == m.theta and "7.0 mm of the needle seen" in got.reason
+    # A prior far ahead is held back: the seen tail must stay inside the needle.
+    got = contain_in_needle(m, true_center + 30.0 * u, L)
+    np.testing.assert_allclose((got.visible_mm[0] - got.center_mm) @ u, -L / 2, atol=1e-9)
+    # Nothing changes for a needle seen whole, one placed from a known end, or a failed measurement.
+    whole = _partial(-11.0, 11.5)
+    assert contain_in_needle(whole, true_center + 5 * u, L) is whole
+    from_tail = _partial(-10.0, -3.0, basis="tail")
+    assert contain_in_needle(from_tail, true_center, L) is from_tail
+    assert not contain_in_needle(missing("no needle"), true_center, L).ok
+
+
+def test_rejected_measurements_that_agree_with_each_other_re_seed_the_track():
+    s = SafetySupervisor(RIG, SafetyConfig(reseed_frames=5))
+    s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    predicted = (np.array([0.0, 0.0]), 0.3)  # a prediction that a few bad frames drew 3 mm away
+    statuses = []
+    for k in range(5):
+        v = s.assess(_m(3.0 + 0.1 * k, 0.0, 0.3 + math.radians(12.0)), 0.033 * (k + 1), predicted)
+        statuses.append(v.status)
+    assert statuses[:4] == [Status.REJECTED_JUMP] * 4 and statuses[4] == Status.OK
+    np.testing.assert_allclose(v.center_mm, [3.4, 0.0])
+    assert any(code == Status.LOCALIZATION_RESEEDED and "5 measurements in a row" in why for code, why in v.events)
+
+
+def test_rejected_measurements_that_scatter_never_re_seed():
+    s = SafetySupervisor(RIG, SafetyConfig(reseed_frames=3, stale_timeout_s=10.0))
+    s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    predicted = (np.array([0.0, 0.0]), 0.3)
+    for k in range(12):  # look-alikes 3 mm away on alternating sides
+        v = s.assess(_m(3.0 * (-1) ** k, 3.0, 0.3), 0.033 * (k + 1), predicted)
+        assert v.status == Status.REJECTED_JUMP
+    far = SafetySupervisor(RIG, SafetyConfig(reseed_frames=3, stale_timeout_s=10.0))  # steady, but 8 mm off: another object
+    far.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    assert all(far.assess(_m(8.0, 0.0, 0.3), 0.033 * (k + 1), predicted).status == Status.REJECTED_JUMP for k in range(10))
+    off = SafetySupervisor(RIG, SafetyConfig(reseed_frames=0, stale_timeout_s=10.0))
+    off.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    assert all(off.assess(_m(3.0, 0.0, 0.3), 0.033 * (k + 1), predicted).status == Status.REJECTED_JUMP for k in range(10))

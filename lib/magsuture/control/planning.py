@@ -42,6 +42,7 @@ __all__ = [
     "running_suture",
     "waypoint_path",
     "start_pose",
+    "tissue_band_polygon",
     "BodyPrediction",
     "predict_body",
     "FeasibilityConfig",
@@ -61,6 +62,14 @@ def _band_axes(tissue: TissueBand) -> tuple[np.ndarray, np.ndarray]:
     axis = np.array([math.cos(a), math.sin(a)])
     normal = np.array([math.sin(a), -math.cos(a)])  # axis turned -90 deg: +x for the default vertical band
     return axis, normal
+
+
+def tissue_band_polygon(tissue: TissueBand) -> np.ndarray:
+    """The band's four corners, shape (4, 2), dish mm (counter-clockwise for the default band)."""
+    axis, normal = _band_axes(tissue)
+    c = np.asarray(tissue.center_mm, dtype=float)
+    hl, ht = tissue.length_mm / 2, tissue.thickness_mm / 2
+    return np.array([c + sa * hl * axis + sn * ht * normal for sa, sn in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
 
 
 def running_suture(
@@ -416,11 +425,7 @@ def draw_path_preview(
         if check is not None:
             ax.add_patch(Circle((0, 0), check.workspace_radius_mm, fill=False, ls="--", edgecolor="grey", lw=1, label="workspace"))
         if path.tissue is not None:
-            axis, normal = _band_axes(path.tissue)
-            c = np.asarray(path.tissue.center_mm, dtype=float)
-            hl, ht = path.tissue.length_mm / 2, path.tissue.thickness_mm / 2
-            corners = [c + sa * hl * axis + sn * ht * normal for sa, sn in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
-            ax.add_patch(Polygon(corners, closed=True, facecolor="#e8a0a0", edgecolor="#a04040", alpha=0.7, label="tissue"))
+            ax.add_patch(Polygon(tissue_band_polygon(path.tissue), closed=True, facecolor="#e8a0a0", edgecolor="#a04040", alpha=0.7, label="tissue"))
         w = path.waypoints_mm
         ax.plot(w[:, 0], w[:, 1], "-", color="#1f4fbf", lw=1.5, label=f"tip path, {path.speed_mm_s:g} mm/s")
         ax.plot(w[:, 0], w[:, 1], "o", color="#1f4fbf", ms=3)

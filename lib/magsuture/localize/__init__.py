@@ -7,6 +7,7 @@
 * :mod:`~magsuture.localize.needle_points`: Algorithm 1 and the visible ends.
 * :mod:`~magsuture.localize.correction`: heading from the class bits, centre from the visible end.
 * :mod:`~magsuture.localize.tracking`: flip correction and a Kalman filter over frames.
+* :mod:`~magsuture.localize.expectation`: a prior pose (a closed loop's prediction) that limits the search.
 * :mod:`~magsuture.localize.config`: :class:`LocalizerConfig`, every parameter with the paper's defaults.
 * :mod:`~magsuture.localize.result`: :class:`Status`, :class:`PoseEstimate`, :class:`LocalizationResult`.
 * :mod:`~magsuture.localize.pipeline`: :class:`Localizer` and :func:`localize_mask`.
@@ -20,6 +21,7 @@ from __future__ import annotations
 from magsuture.localize.clusters import Clusters, cluster_mask, cluster_points, n_min_from_width
 from magsuture.localize.correction import CenterBasis, CorrectedPose, correct_pose
 from magsuture.localize.debias import BiasMap
+from magsuture.localize.expectation import Expectation, expectation_region
 from magsuture.localize.needle_points import NeedlePoints, extreme_points_along, grow_needle_points
 from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.pipeline import Localizer, MaskAnalysis, Runner, analyse_mask, localize_mask
@@ -35,6 +37,8 @@ __all__ = [
     "PreprocessedFrame",
     "Preprocessor",
     "BiasMap",
+    "Expectation",
+    "expectation_region",
     "Clusters",
     "cluster_mask",
     "cluster_points",

@@ -14,10 +14,11 @@ The mask-to-pose half is the pure function :func:`localize_mask` (and
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -29,6 +30,7 @@ from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.correction import correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
+from magsuture.localize.expectation import Expectation, expectation_region
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
 from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
@@ -42,6 +44,7 @@ __all__ = [
     "analyse_mask",
     "localize_mask",
     "Localizer",
+    "Expectation",
     # re-exported from magsuture.localize.result and .config
     "PoseEstimate",
     "LocalizationResult",
@@ -138,6 +141,49 @@ def unrotate_output(output: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, 
     return mask, bits
 
 
+_MAX_AXIS_REFITS = 3
+"""Lines set aside for crossing the expected axis before the search gives up."""
+
+
+def _refit_along(line: LineFit, points: np.ndarray, expected_axis: tuple[np.ndarray, float], ransac) -> LineFit:
+    """``line``, or the first line of sequential RANSAC within the expected axis's angle.
+
+    The inliers of each line that crosses the expected axis are set aside and RANSAC runs
+    on the remaining points; the answer's ``inliers`` index all of ``points``. A search
+    that finds no line along the axis returns a ``too_few_inliers`` failure saying so.
+    """
+    direction, max_angle = np.asarray(expected_axis[0], dtype=float), float(expected_axis[1])
+    direction = direction / np.linalg.norm(direction)
+    active = np.ones(len(points), dtype=bool)
+    angles = []
+    for _ in range(_MAX_AXIS_REFITS + 1):
+        if not line:
+            break
+        angle = math.acos(min(1.0, abs(float(line.direction @ direction))))
+        if angle <= max_angle:
+            if not active.all():
+                inliers = np.zeros(len(points), dtype=bool)
+                inliers[np.flatnonzero(active)] = line.inliers
+                line = replace(line, inliers=inliers)
+            return line
+        angles.append(math.degrees(angle))
+        idx = np.flatnonzero(active)
+        active[idx[line.inliers]] = False
+        line = ransac(points[active]) if active.sum() >= 2 else line
+        if active.sum() < 2:
+            break
+    if not angles:
+        return line
+    off = ", ".join(f"{a:.0f}" for a in angles)
+    return replace(
+        line,
+        success=False,
+        failure="too_few_inliers",
+        inliers=np.zeros(len(points), dtype=bool),
+        reason=f"no line along the expected axis (lines found {off} deg off it, limit {math.degrees(max_angle):.0f} deg)",
+    )
+
+
 def _segment_band(points: np.ndarray, a: np.ndarray, b: np.ndarray, half_width: float) -> np.ndarray:
     """Which points (N, 2) lie within ``half_width`` of the segment a-b."""
     ab = b - a
@@ -156,6 +202,8 @@ def analyse_mask(
     bias: BiasMap | None = None,
     rng: np.random.Generator,
     frame_bgr: np.ndarray | None = None,
+    allowed: np.ndarray | None = None,
+    expected_axis: tuple[np.ndarray, float] | None = None,
 ) -> MaskAnalysis:
     """The localization and error-correction steps of one mask, with intermediate results.
 
@@ -175,6 +223,14 @@ def analyse_mask(
     frame_bgr : numpy.ndarray, uint8, shape (H, W, 3), optional
         The original frame, for the check of the visible ends (``config.end_check``);
         without it the ends are taken as found.
+    allowed : numpy.ndarray of bool, shape (S, S), optional
+        Where the needle may be (an :class:`~magsuture.localize.expectation.Expectation`'s
+        region); mask pixels outside it are ignored.
+    expected_axis : (numpy.ndarray (2,), float), optional
+        The expected needle direction in network pixels and the largest angle (radians)
+        a found line may make with it: a line further off (a look-alike crossing the
+        expected needle) is set aside with its inliers and RANSAC runs again on the
+        rest, up to ``_MAX_AXIS_REFITS`` times.
 
     Returns
     -------
@@ -195,6 +251,11 @@ def analyse_mask(
     timings["threshold"] = (t1 - t0) * 1e3
     debiased = bias.apply(mask).copy() if bias is not None else mask
     n_raw, n_kept = int(np.count_nonzero(mask)), int(np.count_nonzero(debiased))
+    n_outside = 0
+    if allowed is not None:
+        debiased = debiased & allowed
+        n_outside = n_kept - int(np.count_nonzero(debiased))
+        n_kept -= n_outside
     t2 = clock()
     timings["debias"] = (t2 - t1) * 1e3
 
@@ -206,6 +267,8 @@ def analyse_mask(
     length_px = geometry.length_mm_to_net_px(config.needle_length_mm)
     n_min = n_min_from_width(width_px, config.n_min_factor)
     if n_kept == 0:
+        if n_outside:
+            return fail(Status.NO_MASK_PIXELS, f"no mask pixel near the expected pose ({n_outside} further away)")
         if n_raw:
             return fail(Status.NO_MASK_PIXELS, f"the bias map removed all {n_raw} mask pixels")
         return fail(Status.NO_MASK_PIXELS, f"no pixel above the mask threshold {config.mask_threshold:g}")
@@ -226,14 +289,19 @@ def analyse_mask(
             clusters=clusters,
         )
 
-    line = fit_line_ransac(
-        clusters.points,
-        residual_threshold=config.ransac_residual_threshold,
-        max_trials=config.ransac_max_trials,
-        min_inliers=n_min,
-        rng=rng,
-        stop_probability=config.ransac_stop_probability,
-    )
+    def ransac(points: np.ndarray) -> LineFit:
+        return fit_line_ransac(
+            points,
+            residual_threshold=config.ransac_residual_threshold,
+            max_trials=config.ransac_max_trials,
+            min_inliers=n_min,
+            rng=rng,
+            stop_probability=config.ransac_stop_probability,
+        )
+
+    line = ransac(clusters.points)
+    if expected_axis is not None:
+        line = _refit_along(line, clusters.points, expected_axis, ransac)
     t4 = clock()
     timings["ransac"] = (t4 - t3) * 1e3
     if not line:
@@ -359,6 +427,13 @@ def localize_mask(
     return analyse_mask(mask_prob, bits, geometry, config, bias=bias, rng=rng).estimate
 
 
+class _Search(NamedTuple):
+    """Where an expectation lets the localizer look: a pixel region and, optionally, an axis."""
+
+    region: np.ndarray
+    axis: tuple[np.ndarray, float] | None
+
+
 class Localizer:
     """Frame-by-frame needle localization with debiasing and tracking.
 
@@ -424,7 +499,9 @@ class Localizer:
         self._roi_center_net = None
         self.roi_frames = 0
 
-    def process(self, frame_bgr: np.ndarray, frame_index: int, time_s: float) -> LocalizationResult:
+    def process(
+        self, frame_bgr: np.ndarray, frame_index: int, time_s: float, *, expect: Expectation | None = None
+    ) -> LocalizationResult:
         """Localize the needle in one frame.
 
         Parameters
@@ -435,14 +512,21 @@ class Localizer:
         frame_index : int
         time_s : float
             Timestamp (drives the tracker's time step).
+        expect : Expectation, optional
+            Where the needle should be (a closed loop's prediction): mask pixels
+            further than its radius from the expected needle are ignored.
 
         Returns
         -------
         LocalizationResult
         """
-        return self.process_batch([(frame_bgr, frame_index, time_s)])[0]
+        return self.process_batch([(frame_bgr, frame_index, time_s)], expectations=[expect])[0]
 
-    def process_batch(self, frames: Sequence[tuple[np.ndarray, int, float]]) -> list[LocalizationResult]:
+    def process_batch(
+        self,
+        frames: Sequence[tuple[np.ndarray, int, float]],
+        expectations: Sequence[Expectation | None] | None = None,
+    ) -> list[LocalizationResult]:
         """Localize several consecutive frames, the network running once on all of them.
 
         The result is the same as :meth:`process` frame by frame (the network does
@@ -453,15 +537,22 @@ class Localizer:
         ----------
         frames : sequence of (frame_bgr, frame_index, time_s)
             In time order.
+        expectations : sequence of (Expectation or None), optional
+            One per frame (see :meth:`process`).
 
         Returns
         -------
         list of LocalizationResult
             ``timings_ms["network"]`` is the batch's inference time shared equally.
         """
+        if expectations is None:
+            expectations = [None] * len(frames)
+        if len(expectations) != len(frames):
+            raise InputError(f"process_batch: {len(expectations)} expectations for {len(frames)} frames")
+        searches = [None if e is None else self._search(e) for e in expectations]
         if self.config.roi_px is not None:
             # Each window is placed from the previous frame's track: one frame at a time.
-            return [self._process_roi(*frame) for frame in frames]
+            return [self._process_roi(*frame, search=a) for frame, a in zip(frames, searches)]
         clock = time.perf_counter
         timings = [{k: 0.0 for k in STAGE_NAMES} for _ in frames]
         pres: list[Any] = []
@@ -488,7 +579,9 @@ class Localizer:
         results = []
         for i, (frame_bgr, frame_index, time_s) in enumerate(frames):
             net_input = pres[i].batch if pres[i] is not None else None
-            results.append(self._finish(failures[i], outputs.get(i), frame_bgr, int(frame_index), float(time_s), timings[i], net_input))
+            results.append(
+                self._finish(failures[i], outputs.get(i), frame_bgr, int(frame_index), float(time_s), timings[i], net_input, searches[i])
+            )
         return results
 
     def _analyse(
@@ -498,19 +591,22 @@ class Localizer:
         frame_bgr: np.ndarray | None,
         region: tuple[slice, slice] | None = None,
         net_input: np.ndarray | None = None,
+        search: _Search | None = None,
     ) -> PoseEstimate:
         """Mask analysis of one network output, then the bias update (inside ``region`` only).
 
         With ``net_input`` (the whole-dish input batch of one frame) and ``config.rotate_retry``,
-        a frame in which no needle was found is looked at again turned by 90 degrees.
+        a frame in which no needle was found is looked at again turned by 90 degrees. Only
+        an expectation's region and lines along its axis (``search``) are considered, in both.
         """
-        analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr)
+        limits = {} if search is None else {"allowed": search.region, "expected_axis": search.axis}
+        analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr, **limits)
         if self.config.rotate_retry and net_input is not None and analysis.estimate.status in _RETRY_STATUSES:
             t0 = time.perf_counter()
             turned = self.runner(np.ascontiguousarray(np.rot90(net_input, k=1, axes=(-2, -1))))
             timings["network"] = timings.get("network", 0.0) + (time.perf_counter() - t0) * 1e3
             mask_back, bits_back = unrotate_output(turned)
-            retry = analyse_mask(mask_back, bits_back, self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr)
+            retry = analyse_mask(mask_back, bits_back, self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr, **limits)
             if retry.estimate.detected:
                 note = (retry.estimate.reason + "; " if retry.estimate.reason else "") + "found in the input turned by 90 deg"
                 analysis = replace(retry, estimate=replace(retry.estimate, reason=note))
@@ -533,13 +629,14 @@ class Localizer:
         time_s: float,
         timings: dict[str, float],
         net_input: np.ndarray | None = None,
+        search: _Search | None = None,
     ) -> LocalizationResult:
         """Post-process one frame's network output (mask analysis, bias update, tracking), in time order."""
         if output is None:
             raw = failure if failure is not None else PoseEstimate.failure(Status.FRAME_ERROR, "no network output")
             self.last_analysis = None
         else:
-            raw = self._analyse(output, timings, frame_bgr, net_input=net_input)
+            raw = self._analyse(output, timings, frame_bgr, net_input=net_input, search=search)
         return self._track(raw, frame_index, time_s, timings)
 
     def _track(self, raw: PoseEstimate, frame_index: int, time_s: float, timings: dict[str, float]) -> LocalizationResult:
@@ -566,6 +663,17 @@ class Localizer:
             flip_corrected=flipped,
             timings_ms=timings,
         )
+
+    def expected_region(self, expect: Expectation) -> np.ndarray:
+        """The network-input pixels (S, S) of bool where ``expect`` lets the needle be."""
+        return expectation_region(self.geometry, expect, self.config.needle_length_mm)
+
+    def _search(self, expect: Expectation) -> _Search:
+        axis = None
+        if expect.max_angle_deg is not None:
+            ends = self.geometry.frame_to_net(self.geometry.dish.mm_to_px(expect.segment_mm(self.config.needle_length_mm)))
+            axis = (np.asarray(ends[1] - ends[0], dtype=float), math.radians(expect.max_angle_deg))
+        return _Search(self.expected_region(expect), axis)
 
     def roi_window(self) -> tuple[slice, slice] | None:
         """Rows and columns (network-input pixels) of the next frame's region of interest, or None.
@@ -597,7 +705,9 @@ class Localizer:
                 return True
         return False
 
-    def _process_roi(self, frame_bgr: np.ndarray, frame_index: int, time_s: float) -> LocalizationResult:
+    def _process_roi(
+        self, frame_bgr: np.ndarray, frame_index: int, time_s: float, search: _Search | None = None
+    ) -> LocalizationResult:
         """One frame with the region of interest: the window around the track, else the whole dish."""
         clock = time.perf_counter
         timings = {k: 0.0 for k in STAGE_NAMES}
@@ -621,7 +731,7 @@ class Localizer:
             mask.fill(0.0)
             mask[0, rows, cols] = np.asarray(mask_roi).reshape(rows.stop - rows.start, cols.stop - cols.start)
             timings["network"] = (clock() - t1) * 1e3
-            raw = self._analyse((mask, bits), timings, frame_bgr, region=window)
+            raw = self._analyse((mask, bits), timings, frame_bgr, region=window, search=search)
             if raw.detected and not self._cut_by_window(window):
                 self.roi_frames += 1
                 return self._track(raw, int(frame_index), float(time_s), timings)
@@ -629,5 +739,5 @@ class Localizer:
         t2 = clock()
         output = self.runner(pre.batch)
         timings["network"] += (clock() - t2) * 1e3
-        raw = self._analyse(output, timings, frame_bgr, net_input=pre.batch)
+        raw = self._analyse(output, timings, frame_bgr, net_input=pre.batch, search=search)
         return self._track(raw, int(frame_index), float(time_s), timings)

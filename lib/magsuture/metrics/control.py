@@ -10,6 +10,7 @@ A coil counts as saturated at ``|I| >= saturation_fraction * I_max``.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,6 +35,9 @@ __all__ = [
     "run_name",
 ]
 
+ACQUIRING_STATUS = 5
+"""``/log/status`` of a tick before the path started (``magsuture.servo.safety.Status.ACQUIRING``)."""
+
 DEFAULT_CURRENT_LIMIT_A = 10.0
 """``I_max`` of the default rig, used when a log does not name its rig's limit."""
 
@@ -56,6 +60,7 @@ CONTROL_METRICS: tuple[str, ...] = (
     "deadline_missed_fraction",
     "n_events",
     "tip_source",
+    "stop",
 )
 """Metric names of a control row, in column order."""
 
@@ -110,6 +115,8 @@ class ServoSeries:
         Safety stops and other events logged.
     dish_radius_mm : float
         The rig's dish radius (for plots).
+    stop : str
+        How the run ended (the final row's status name, e.g. ``end_of_path``).
     """
 
     name: str
@@ -125,6 +132,7 @@ class ServoSeries:
     deadline_missed: np.ndarray
     n_events: int
     dish_radius_mm: float = 42.5
+    stop: str = ""
 
 
 def _rig(attrs: dict) -> dict:
@@ -173,6 +181,16 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         Run name for tables and plots.
     """
     logd = servo.log
+    status = logd.get("status")
+    stop = ""
+    if status is not None and len(status):
+        names = servo.attrs.get("status_names")
+        names = json.loads(names) if isinstance(names, str) else (names or {})
+        stop = str(names.get(str(int(status[-1])), names.get(int(status[-1]), int(status[-1]))))
+        # The acquisition's rows come before the path (coils off, reference at the start): not tracking.
+        keep = status != ACQUIRING_STATUS
+        if not keep.all():
+            logd = {k: v[keep] for k, v in logd.items()}
     true = logd["tip_true_mm"]
     if np.isfinite(true).all(1).any():
         tip, source = true, "true"
@@ -196,6 +214,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         deadline_missed=logd["deadline_missed"].astype(bool),
         n_events=len(servo.events.get("t_s", [])),
         dish_radius_mm=float(_rig(servo.attrs).get("dish_diameter_mm", 85.0)) / 2.0,
+        stop=stop,
     )
 
 
@@ -270,6 +289,7 @@ def summarize_control(runs: Sequence[ServoSeries], config: ControlConfig = Contr
         "deadline_missed_fraction": float(missed.mean()) if len(missed) else math.nan,
         "n_events": sum(r.n_events for r in runs),
         "tip_source": "+".join(sources),
+        "stop": "+".join(sorted({r.stop for r in runs if r.stop})),
     }
 
 

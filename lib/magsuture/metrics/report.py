@@ -66,7 +66,7 @@ _METRICS: dict[str, tuple[str, ...]] = {
     "control": CONTROL_METRICS,
 }
 KINDS = tuple(_METRICS)
-_TEXT_COLUMNS = {*KEY_COLUMNS, "tip_source"}
+_TEXT_COLUMNS = {*KEY_COLUMNS, "tip_source", "stop"}
 
 
 def columns(kind: str) -> tuple[str, ...]:
@@ -147,7 +147,7 @@ HEADLINES: dict[str, tuple[Headline, ...]] = {
 """The metrics a person looks at first, per kind, in table order."""
 
 _HIGHER_IS_BETTER = ("correct_rate", "iou", "precision", "recall", "accuracy", "tracked_fraction", "n_settled")
-_NEUTRAL = ("n_", "mean_", "current_", "duration_s", "tip_source")
+_NEUTRAL = ("n_", "mean_", "current_", "duration_s", "tip_source", "stop")
 
 
 def direction(metric: str) -> int:

@@ -1,9 +1,15 @@
 """The fixed-rate servo loop: source -> sensor -> supervisor -> controller -> driver -> log.
 
-One tick at time ``t`` (seconds since the start, which is also the path's ``t = 0``):
+Before the path starts, the loop acquires the needle with the coils off
+(:mod:`magsuture.servo.acquire`): it looks near the path's start pose only, and
+the path's ``t = 0`` is the tick at which enough steady localizations were
+found there (``ACQUIRING`` rows precede it in the log).
+
+One tick at time ``t`` (seconds since the loop started):
 
 1. ``source``:   ``frame = source.read(t)`` (the simulated camera first advances the plant to ``t``);
-2. ``localize``: ``measurement = sensor.measure(frame, t)``; the supervisor trusts it (turning a
+2. ``localize``: ``measurement = sensor.measure(frame, t)``, searched near the pose the dipole
+   model predicts (``search_radius_mm``); the supervisor trusts it (turning a
    180-degree flip back), rejects a jump, or coasts on the dipole model's prediction from the
    last trusted pose; the polarity monitor compares the observed move with the one the
    currents should have caused and reverses the track when tip and tail are swapped;
@@ -26,6 +32,7 @@ reason is an ``/events`` row; Ctrl-C and exceptions are re-raised afterwards.
 
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 import math
@@ -40,14 +47,18 @@ import numpy as np
 import yaml
 
 from magsuture.control.controller import TipController, predict_pose
+from magsuture.control.planning import start_pose
 from magsuture.control.reference import Reference
 from magsuture.errors import ConfigError, DeviceError
 from magsuture.formats.path import SuturePath, write_path
 from magsuture.formats.servo_log import ServoLogWriter
 from magsuture.rig import Rig
+from magsuture.localize.expectation import Expectation
+from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
+from magsuture.servo.sensors import contain_in_needle
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
 
@@ -237,6 +248,8 @@ def run_servo(
     monitor = PolarityMonitor(rig, polarity)
     reference = Reference(path)
     half_mm = rig.needle_length_m * 1e3 / 2.0
+    acquisition = StartAcquisition(safety, *start_pose(path, 2.0 * half_mm)) if int(safety.acquire_frames) > 0 else None
+    measure = _measure_function(sensor)
     gains = {
         "controller": controller.config.to_dict(),
         "current_limit_A": controller.current_limit_A,
@@ -300,6 +313,7 @@ def run_servo(
         last_progress = time.monotonic()
         last_progress_ticks = 0
         end_t = reference.duration_s + loop.settle_s
+        t_path0: float | None = None if acquisition is not None else 0.0
         while stop is None:
             t = clock.now(k)
             tick_start = time.perf_counter()
@@ -314,20 +328,41 @@ def run_servo(
                 break
             t1 = time.perf_counter()
             stage = "localize"
-            measurement = sensor.measure(frame, t)
             predicted = None
             if pose_for_prediction is not None:
                 c0, th0, i0, tp = pose_for_prediction
                 predicted = predict_pose(rig, c0, th0, i0, t - tp)
-            verdict = supervisor.assess(measurement, t, predicted)
-            for code, why in verdict.events:
+            expect = None
+            if t_path0 is None:
+                expect = acquisition.expectation
+            elif predicted is not None and safety.search_radius_mm is not None:
+                # Lines at twice the jump limit to the predicted axis are looked past (a crossing look-alike).
+                expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
+                                     min(90.0, 2.0 * safety.max_jump_deg))
+            measurement = measure(frame, t, expect)
+            prior = acquisition.start_center_mm if t_path0 is None else (None if predicted is None else predicted[0])
+            if prior is not None and safety.partial_view_slack_mm is not None:
+                measurement = contain_in_needle(measurement, prior, 2.0 * half_mm, slack_mm=safety.partial_view_slack_mm)
+            acquiring = False
+            if t_path0 is None:
+                step = acquisition.offer(measurement, t)
+                if step.stop is not None:
+                    stop = step.stop
+                    break
+                if step.done:
+                    t_path0 = t
+                    event(Status.NEEDLE_ACQUIRED, step.note, t)
+                else:
+                    acquiring = True
+            verdict = supervisor.assess(measurement, t, predicted) if not acquiring else None
+            for code, why in verdict.events if verdict is not None else ():
                 event(code, why, t)
-            if pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
+            if verdict is not None and pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
                 if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
                     verdict = verdict.turned(status=Status.FLIPPED)
                     event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
                           "heading turned by 180 deg (the path starts at the tip)", t)
-            if trusted_before is not None and verdict.stop is None and verdict.trusted:
+            if verdict is not None and trusted_before is not None and verdict.stop is None and verdict.trusted:
                 # Only between two trusted ticks: a coasted pose is the model's own guess.
                 c0, th0, i0, tp = trusted_before
                 evidence = monitor.update((c0, th0), i0, t - tp, (verdict.center_mm, float(verdict.theta)))
@@ -343,7 +378,7 @@ def run_servo(
                     event(Status.POLARITY_REVERSED,
                           f"tip and tail swapped: the needle moved against the currents' prediction "
                           f"(evidence {-polarity.threshold:g} reached); heading turned by 180 deg", t)
-            ref = reference(t)
+            ref = reference(0.0 if t_path0 is None else t - t_path0)
             last["ref"] = ref.position_mm
             true_center = getattr(frame, "true_center_mm", None)
             if true_center is not None:
@@ -357,14 +392,18 @@ def run_servo(
             else:
                 last["meas_center"], last["meas_tip"], last["theta_meas"] = nan2, nan2, np.nan
             t2 = time.perf_counter()
-            if verdict.stop is not None:
+            if verdict is not None and verdict.stop is not None:
                 stop = verdict.stop
                 break
             stage = "control"
-            status = verdict.status
-            if verdict.center_mm is None:
+            if verdict is None:
+                status = Status.ACQUIRING
+                currents = zeros  # the coils stay off until the needle is found at the start
+            elif verdict.center_mm is None:
+                status = verdict.status
                 currents = zeros  # nothing trusted yet: hold still until the first localization
             else:
+                status = verdict.status
                 dt = loop.period_s if t_prev is None else t - t_prev
                 out = controller.step(verdict.center_mm, verdict.theta, ref, dt)
                 currents = out.currents_A
@@ -384,9 +423,9 @@ def run_servo(
             readback_stop = supervisor.check_readback(currents, read)
             t4 = time.perf_counter()
             stage = "log"
-            if verdict.center_mm is not None:
+            if verdict is not None and verdict.center_mm is not None:
                 pose_for_prediction = (verdict.center_mm, float(verdict.theta), currents.copy(), t)
-            trusted_before = pose_for_prediction if verdict.trusted else None
+            trusted_before = pose_for_prediction if verdict is not None and verdict.trusted else None
             elapsed = t4 - tick_start
             missed = elapsed > loop.period_s or (loop.realtime and clock.now(k) - k * loop.period_s > loop.period_s)
             stage_ms[:4] = np.array([t1 - tick_start, t2 - t1, t3 - t2, t4 - t3], dtype=np.float32) * 1e3
@@ -399,10 +438,10 @@ def run_servo(
             stage_ms[4] = (time.perf_counter() - t4) * 1e3
             counters["ticks"] += 1
             counters["misses"] += int(missed)
-            if np.all(np.isfinite(last["true_tip"])):
+            if not acquiring and np.all(np.isfinite(last["true_tip"])):
                 sums["true"] += float(np.sum((last["true_tip"] - ref.position_mm) ** 2))
                 sums["n_true"] += 1
-            if verdict.trusted:
+            if verdict is not None and verdict.trusted:
                 tip_trusted = controller.tip_of(verdict.center_mm, verdict.theta)
                 sums["meas"] += float(np.sum((tip_trusted - ref.position_mm) ** 2))
                 sums["n_meas"] += 1
@@ -414,15 +453,15 @@ def run_servo(
                 err_tip = last["true_tip"] if np.all(np.isfinite(last["true_tip"])) else last["meas_tip"]
                 key, nkey = ("true", "n_true") if sums["n_true"] else ("meas", "n_meas")
                 progress({
-                    "t_s": t, "duration_s": end_t, "ticks": counters["ticks"], "status": STATUS_NAMES[int(status)],
+                    "t_s": t, "duration_s": end_t + (t_path0 or 0.0), "ticks": counters["ticks"], "status": STATUS_NAMES[int(status)],
                     "tip_error_mm": float(np.linalg.norm(err_tip - ref.position_mm)),
                     "tip_rms_mm": math.sqrt(sums[key] / sums[nkey]) if sums[nkey] else float("nan"),
                     "rate_hz": (counters["ticks"] - last_progress_ticks) / (now - last_progress),
                 })
                 last_progress, last_progress_ticks = now, counters["ticks"]
             t_prev = t
-            if t >= end_t:
-                stop = Stop(Status.END_OF_PATH, f"path done at t = {t:.2f} s")
+            if t_path0 is not None and t - t_path0 >= end_t:
+                stop = Stop(Status.END_OF_PATH, f"path done at t = {t:.2f} s (path started at {t_path0:.2f} s)")
                 break
             if loop.max_seconds is not None and t >= loop.max_seconds:
                 stop = Stop(Status.TIME_LIMIT, f"time limit of {loop.max_seconds:g} s reached")
@@ -456,6 +495,17 @@ def run_servo(
         zeroed=zeroed,
         events=events,
     )
+
+
+def _measure_function(sensor: Any) -> Callable[[Any, float, Expectation | None], Any]:
+    """``measure(frame, t, expect)`` for ``sensor``, whether or not its ``measure`` takes ``expect``."""
+    try:
+        takes_expect = "expect" in inspect.signature(sensor.measure).parameters
+    except (TypeError, ValueError):  # a builtin or C-implemented sensor
+        takes_expect = False
+    if takes_expect:
+        return lambda frame, t, expect: sensor.measure(frame, t, expect=expect)
+    return lambda frame, t, expect: sensor.measure(frame, t)
 
 
 def _shutdown(

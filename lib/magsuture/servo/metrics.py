@@ -34,6 +34,7 @@ class TrackingSummary:
     Attributes
     ----------
     ticks : int
+        Ticks of the path (the acquisition's not counted).
     duration_s : float
     rms_true_mm, max_true_mm : float
         ``|tip_true - tip_ref|`` (NaN on a rig).
@@ -47,6 +48,9 @@ class TrackingSummary:
         Ticks per status name.
     stop : str
         Name of the final row's status.
+    acquisition_s : float
+        Time from the first tick to the path's start (the needle acquired at the
+        start pose with the coils off); NaN when the path never started.
     """
 
     ticks: int
@@ -58,13 +62,15 @@ class TrackingSummary:
     detected_fraction: float
     status_counts: dict
     stop: str
+    acquisition_s: float = float("nan")
 
 
 def tracking_summary(log: ServoLog) -> TrackingSummary:
     """Tracking statistics of a run read with :func:`~magsuture.formats.servo_log.read_servo_log`."""
     rows = log.log
     status = rows["status"]
-    running = status < 100
+    # The acquisition's rows precede the path: their reference is the start, their coils off.
+    running = (status < 100) & (status != int(Status.ACQUIRING))
     ref = rows["tip_ref_mm"][running]
     true = rows["tip_true_mm"][running]
     meas = rows["tip_measured_mm"][running]
@@ -87,6 +93,7 @@ def tracking_summary(log: ServoLog) -> TrackingSummary:
         detected_fraction=float(np.mean(np.all(np.isfinite(meas), axis=1))) if len(meas) else float("nan"),
         status_counts=counts,
         stop=names.get(int(status[-1]), str(int(status[-1]))) if len(status) else "none",
+        acquisition_s=float(t[0] - rows["t_s"][0]) if len(t) else float("nan"),
     )
 
 

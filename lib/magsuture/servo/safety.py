@@ -14,7 +14,10 @@ trusted one; the answer is the pose to control on and a status:
   controller as it is; whether the *track* has the right end is judged from the
   needle's response to the currents (:mod:`magsuture.servo.polarity`);
 * a measurement is **rejected** when it jumps implausibly from the prediction
-  (more than ``max_jump_mm`` or ``max_jump_deg``, after the flip above);
+  (more than ``max_jump_mm`` or ``max_jump_deg``, after the flip above), unless
+  ``reseed_frames`` rejected measurements in a row agree with each other: then
+  the prediction is the one that went wrong (a few bad frames drew it away) and
+  the track is **re-seeded** on the measurements;
 * without a trusted measurement the loop **coasts** on the prediction;
 * without one for ``stale_timeout_s`` it **stops**;
 * a trusted pose with either needle end outside the workspace (dish radius
@@ -22,6 +25,10 @@ trusted one; the answer is the pose to control on and a status:
   ``max_tracking_error_mm`` (a runaway), a non-finite or over-limit command,
   a driver that fails or does not answer within ``driver_timeout_s``, and a
   read-back that disagrees with the command for ``readback_bad_ticks`` ticks.
+
+Before any of that, the loop acquires the needle at the path's start with the
+coils off (:mod:`magsuture.servo.acquire`, the ``acquire_*`` limits), and a run
+whose needle is not found there **stops** before any current flows.
 
 Every stop zeroes the currents (:mod:`magsuture.servo.loop`), and is logged in
 ``/events`` with its reason. Status codes below 100 describe a running tick;
@@ -54,6 +61,7 @@ class Status(IntEnum):
     COASTING = 2
     REJECTED_JUMP = 3
     FLIPPED = 4
+    ACQUIRING = 5
     # events that are not stops
     STARTED = 50
     DRIVER_READY = 51
@@ -61,6 +69,8 @@ class Status(IntEnum):
     LOCALIZATION_REGAINED = 53
     ZEROING_FAILED = 54
     POLARITY_REVERSED = 55
+    NEEDLE_ACQUIRED = 56
+    LOCALIZATION_RESEEDED = 57
     # stops
     END_OF_PATH = 100
     TIME_LIMIT = 101
@@ -75,6 +85,7 @@ class Status(IntEnum):
     INVALID_COMMAND = 110
     SOURCE_ENDED = 111
     LOCALIZATION_UNRESPONSIVE = 112
+    ACQUISITION_FAILED = 113
 
     @property
     def is_stop(self) -> bool:
@@ -114,11 +125,37 @@ class SafetyConfig:
         Consecutive disagreeing ticks before a stop (amplifiers lag a little).
     startup_zero_tolerance_A : float
         At start-up the driver must read back within this of zero.
+    acquire_frames : int
+        Before the path starts, the coils stay off until this many consecutive
+        localizations agree with each other and with the path's start pose (0: no
+        acquisition; the first localization is trusted wherever it is).
+    acquire_timeout_s : float
+        Longest the acquisition may take before a stop.
+    acquire_radius_mm, acquire_max_deg : float
+        How far the needle may lie from the path's start pose (centre distance, and
+        the angle between the axes); the localizer looks no further than
+        ``acquire_radius_mm`` from the expected needle.
+    acquire_still_mm, acquire_still_deg : float
+        How much two consecutive localizations of the acquisition may differ (the
+        coils are off: the needle does not move).
+    search_radius_mm : float or None
+        While tracking, the localizer looks for the needle only this close to the
+        pose the dipole model predicts (None: the whole dish).
+    reseed_frames : int
+        Rejected measurements in a row, each within the jump limits of the one before,
+        after which the track is re-seeded on them (0: never; the stale timeout stops the run).
+    reseed_max_mm, reseed_max_deg : float
+        A re-seed moves the track at most this far from the prediction; measurements
+        further off are another object, however steady.
+    partial_view_slack_mm : float or None
+        A localization that saw at most the needle's length minus this, without
+        knowing which part, has its centre placed along the axis from the prior
+        (:func:`~magsuture.servo.sensors.contain_in_needle`); None: never.
     """
 
     stale_timeout_s: float = 0.5
     max_jump_mm: float = 2.0
-    max_jump_deg: float = 20.0
+    max_jump_deg: float = 8.0
     workspace_margin_mm: float | None = None
     max_tracking_error_mm: float = 10.0
     driver_timeout_s: float = 0.25
@@ -127,6 +164,17 @@ class SafetyConfig:
     readback_relative: float = 0.05
     readback_bad_ticks: int = 3
     startup_zero_tolerance_A: float = 0.05
+    acquire_frames: int = 5
+    acquire_timeout_s: float = 3.0
+    acquire_radius_mm: float = 5.0
+    acquire_max_deg: float = 30.0
+    acquire_still_mm: float = 1.5
+    acquire_still_deg: float = 6.0
+    search_radius_mm: float | None = 5.0
+    partial_view_slack_mm: float | None = 3.0
+    reseed_frames: int = 5
+    reseed_max_mm: float = 5.0
+    reseed_max_deg: float = 25.0
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -134,11 +182,17 @@ class SafetyConfig:
                 continue
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"safety: {name} must be a non-negative number; got {value}")
-        for name in ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s"):
+        positive = ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s",
+                    "acquire_timeout_s", "acquire_radius_mm", "acquire_max_deg", "acquire_still_mm", "acquire_still_deg")
+        for name in positive + (("search_radius_mm",) if self.search_radius_mm is not None else ()):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"safety: {name} must be positive; got {getattr(self, name)}")
         if int(self.readback_bad_ticks) < 1:
             raise ConfigError("safety: readback_bad_ticks must be >= 1")
+        if int(self.reseed_frames) != self.reseed_frames:
+            raise ConfigError(f"safety: reseed_frames must be a whole number; got {self.reseed_frames}")
+        if int(self.acquire_frames) != self.acquire_frames:
+            raise ConfigError(f"safety: acquire_frames must be a whole number; got {self.acquire_frames}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -204,6 +258,7 @@ class SafetySupervisor:
         self._start_t: float | None = None
         self._lost = False
         self._bad_readbacks = 0
+        self._rejected: list[tuple[np.ndarray, float]] = []
 
     def outside_workspace(self, center_mm: np.ndarray, theta: float) -> str | None:
         """Why a pose leaves the workspace (naming the end and its distance), or None."""
@@ -250,12 +305,21 @@ class SafetySupervisor:
                     jump_deg = 180.0 - jump_deg
                     status = Status.FLIPPED
                 if jump_mm > cfg.max_jump_mm or jump_deg > cfg.max_jump_deg:
-                    status = Status.REJECTED_JUMP
                     reason = f"localization jumped {jump_mm:.2f} mm / {jump_deg:.1f} deg from the predicted pose"
-                    center, theta = None, None
+                    near = jump_mm <= cfg.reseed_max_mm and jump_deg <= cfg.reseed_max_deg
+                    if self._consistent_rejection(center, theta, near):
+                        events.append((Status.LOCALIZATION_RESEEDED, (
+                            f"track re-seeded: {len(self._rejected)} measurements in a row agree with each other, "
+                            f"{jump_mm:.2f} mm / {jump_deg:.1f} deg from the prediction")))
+                        self._rejected = []
+                    else:
+                        status = Status.REJECTED_JUMP
+                        center, theta = None, None
         else:
             status = Status.COASTING
             reason = measurement.reason or "no localization"
+        if status != Status.REJECTED_JUMP:
+            self._rejected = []
         if center is not None:
             self._last_trusted_t = t_s
             if self._lost:
@@ -277,6 +341,23 @@ class SafetySupervisor:
         if predicted is None:
             return Assessment(None, None, status, None, events)
         return Assessment(np.asarray(predicted[0], dtype=float), float(predicted[1]), status, None, events)
+
+    def _consistent_rejection(self, center: np.ndarray, theta: float, near: bool) -> bool:
+        """Remember a rejected measurement; whether the last ``reseed_frames`` of them agree with each other.
+
+        One too far from the prediction to re-seed on (``near`` False) ends the streak.
+        """
+        cfg = self.config
+        if int(cfg.reseed_frames) <= 0 or not near:
+            self._rejected = []
+            return False
+        if self._rejected:
+            c0, th0 = self._rejected[-1]
+            turn = abs(math.degrees(float(angle_difference(theta, th0))))
+            if float(np.linalg.norm(center - c0)) > cfg.max_jump_mm or turn > cfg.max_jump_deg:
+                self._rejected = []
+        self._rejected.append((center, theta))
+        return len(self._rejected) >= int(cfg.reseed_frames)
 
     def check_tracking(self, tip_error_mm: float) -> Stop | None:
         """A stop when the tip is further from the reference than ``max_tracking_error_mm``."""

@@ -20,7 +20,7 @@ import numpy as np
 from magsuture.errors import InputError
 from magsuture.frames import NEEDLE_LENGTH_MM, wrap_angle
 
-__all__ = ["Measurement", "PoseSensor", "GroundTruthSensor", "LocalizerSensor", "missing"]
+__all__ = ["Measurement", "PoseSensor", "GroundTruthSensor", "LocalizerSensor", "missing", "contain_in_needle"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,12 @@ class Measurement:
         Why there is no pose (empty when ``ok``).
     latency_s : float
         Age of the pose when it is returned (simulated, or the localizer's own).
+    visible_mm : numpy.ndarray, shape (2, 2), or None
+        The ends of the part of the needle the image shows ``[tail side, tip side]``
+        (dish mm), when the sensor knows them.
+    basis : str
+        How the centre was placed from the visible part (``both``: its midpoint; ``tip``
+        or ``tail``: from that end; ``guess``), or ``""``.
     """
 
     center_mm: np.ndarray
@@ -45,6 +51,8 @@ class Measurement:
     ok: bool
     reason: str = ""
     latency_s: float = 0.0
+    visible_mm: np.ndarray | None = None
+    basis: str = ""
 
     def tip_mm(self, needle_length_mm: float = NEEDLE_LENGTH_MM) -> np.ndarray:
         """``center + (l/2) h`` (NaN when not ok)."""
@@ -57,7 +65,13 @@ def missing(reason: str, latency_s: float = 0.0) -> Measurement:
 
 
 class PoseSensor(Protocol):
-    """Anything with ``measure(frame, t_s) -> Measurement`` and a ``name``."""
+    """Anything with ``measure(frame, t_s) -> Measurement`` and a ``name``.
+
+    A sensor that also takes ``expect=`` (a
+    :class:`~magsuture.localize.expectation.Expectation`, or None) is told where the
+    loop expects the needle (the path's start pose while it acquires the needle, the
+    dipole model's prediction afterwards) and may restrict its search to it.
+    """
 
     name: str
 
@@ -107,8 +121,8 @@ class GroundTruthSensor:
         self.rng = rng
         self._history: deque[tuple[float, np.ndarray, float]] = deque()
 
-    def measure(self, frame: Any, t_s: float) -> Measurement:
-        """The (degraded) true pose carried by ``frame`` (a SimFrame)."""
+    def measure(self, frame: Any, t_s: float, expect: Any = None) -> Measurement:
+        """The (degraded) true pose carried by ``frame`` (a SimFrame); ``expect`` is not needed."""
         truth = getattr(frame, "true_center_mm", None)
         if truth is None:
             raise InputError("the ground-truth localizer needs a simulated source (--source sim)")
@@ -149,11 +163,15 @@ class LocalizerSensor:
         self.estimate = estimate
         self.name = name
 
-    def measure(self, frame: Any, t_s: float) -> Measurement:
+    def measure(self, frame: Any, t_s: float, expect: Any = None) -> Measurement:
+        """The localizer's pose of ``frame``; with ``expect``, found near the expected pose only."""
         image = getattr(frame, "image", None)
         if image is None:
             return missing("the source gave no image (a simulation without a renderer?)")
-        result = self.localizer.process(image, int(frame.index), float(t_s))
+        if expect is None:
+            result = self.localizer.process(image, int(frame.index), float(t_s))
+        else:
+            result = self.localizer.process(image, int(frame.index), float(t_s), expect=expect)
         est = getattr(result, self.estimate, result)
         if est is None or not bool(getattr(est, "detected", False)):
             status = getattr(est, "status", None)
@@ -166,4 +184,50 @@ class LocalizerSensor:
         theta = float(est.theta)
         if center.shape != (2,) or not np.all(np.isfinite(center)) or not math.isfinite(theta):
             return missing("localizer returned a non-finite pose")
-        return Measurement(center, theta, True)
+        visible = None
+        ends_px = getattr(est, "seen_ends_px", None)
+        dish = getattr(self.localizer, "dish", None)
+        if ends_px is not None and dish is not None and np.all(np.isfinite(ends_px)):
+            visible = np.asarray(dish.px_to_mm(np.asarray(ends_px, dtype=float)), dtype=float)
+        return Measurement(center, theta, True, getattr(est, "reason", "") or "", 0.0, visible, str(getattr(est, "basis", "") or ""))
+
+
+def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
+                      slack_mm: float = 3.0) -> Measurement:
+    """Place the centre of a partly seen needle from a prior, as far as the visible part allows.
+
+    A localizer that sees only part of the needle and cannot tell which part
+    (``basis`` ``both`` or ``guess``: the centre is the visible part's midpoint)
+    places the centre up to half the hidden length wrong along the axis. The
+    visible part must lie within the needle, which bounds the centre to an
+    interval along the measured axis; the prior (the pose the dipole model
+    predicts, or the path's start pose) picks the point of that interval nearest
+    to it. Across the axis and in heading the measurement is kept. A needle seen
+    within ``slack_mm`` of its length, or placed from a known end, is returned as it is.
+
+    Parameters
+    ----------
+    m : Measurement
+    prior_center_mm : numpy.ndarray, shape (2,)
+    needle_length_mm : float
+    slack_mm : float
+
+    Returns
+    -------
+    Measurement
+        With the centre moved along the axis (its reason says by how much), or ``m``.
+    """
+    if not m.ok or m.visible_mm is None or m.basis not in ("both", "guess"):
+        return m
+    u = np.array([math.cos(m.theta), math.sin(m.theta)])
+    c = np.asarray(m.center_mm, dtype=float)
+    s = (np.asarray(m.visible_mm, dtype=float) - c) @ u
+    lo_seen, hi_seen = float(s.min()), float(s.max())
+    if hi_seen - lo_seen >= needle_length_mm - slack_mm:
+        return m
+    half = 0.5 * needle_length_mm
+    shift = float(np.clip((np.asarray(prior_center_mm, dtype=float) - c) @ u, hi_seen - half, lo_seen + half))
+    if shift == 0.0:
+        return m
+    note = f"{hi_seen - lo_seen:.1f} mm of the needle seen: centre moved {shift:+.1f} mm along it toward the prior"
+    return Measurement(c + shift * u, m.theta, True, "; ".join(x for x in (m.reason, note) if x), m.latency_s, m.visible_mm, m.basis)

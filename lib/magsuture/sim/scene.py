@@ -26,6 +26,7 @@ from magsuture.frames import DishCalibration
 
 __all__ = [
     "CATEGORIES",
+    "with_tissue",
     "REFERENCE_IMAGE_SIZE",
     "SceneConfig",
     "Lighting",
@@ -572,22 +573,35 @@ def _sample_tissue(rng: np.random.Generator, category: str, cfg: SceneConfig,
         lo, hi = cfg.tissue_coverage
         if lo <= _disc_coverage(polygons, cfg.workspace_radius_mm) <= hi:
             break
-    slabs = []
-    for poly in polygons:
-        colour, edge = _TISSUE_COLOURS[int(rng.integers(len(_TISSUE_COLOURS)))]
-        slabs.append(TissueSlab(
-            polygon_mm=tuple((float(x), float(y)) for x, y in poly),
-            colour_bgr=_jitter(rng, colour, 0.08),
-            edge_colour_bgr=_jitter(rng, edge, 0.05),
-            fibre_angle=float(rng.uniform(0, math.pi)),
-            texture_scale_mm=_u(rng, (0.6, 2.5)),
-            texture_strength=_u(rng, (0.06, 0.2)),
-            edge_band_mm=_u(rng, (0.3, 1.2)),
-            shadow_strength=_u(rng, (0.15, 0.5)),
-            wetness=_u(rng, (0.0, 1.0)),
-            stain=_u(rng, (0.0, 0.6)) if category == "D" else _u(rng, (0.0, 0.2)),
-        ))
-    return tuple(slabs)
+    return tuple(_tissue_slab(rng, category, poly) for poly in polygons)
+
+
+def _tissue_slab(rng: np.random.Generator, category: str, poly: np.ndarray) -> TissueSlab:
+    """A tissue plate of the given outline with a sampled look."""
+    colour, edge = _TISSUE_COLOURS[int(rng.integers(len(_TISSUE_COLOURS)))]
+    return TissueSlab(
+        polygon_mm=tuple((float(x), float(y)) for x, y in np.asarray(poly, dtype=float).reshape(-1, 2)),
+        colour_bgr=_jitter(rng, colour, 0.08),
+        edge_colour_bgr=_jitter(rng, edge, 0.05),
+        fibre_angle=float(rng.uniform(0, math.pi)),
+        texture_scale_mm=_u(rng, (0.6, 2.5)),
+        texture_strength=_u(rng, (0.06, 0.2)),
+        edge_band_mm=_u(rng, (0.3, 1.2)),
+        shadow_strength=_u(rng, (0.15, 0.5)),
+        wetness=_u(rng, (0.0, 1.0)),
+        stain=_u(rng, (0.0, 0.6)) if category == "D" else _u(rng, (0.0, 0.2)),
+    )
+
+
+def with_tissue(scene: Scene, polygons_mm: list[np.ndarray], rng: np.random.Generator) -> Scene:
+    """``scene`` with its tissue plates replaced by plates of the given outlines (dish mm).
+
+    The servo's scenes put the tissue where the path sutures it (the path's band), not at
+    random. Categories A and B have no tissue and are returned unchanged.
+    """
+    if scene.category in ("A", "B"):
+        return scene
+    return dataclasses.replace(scene, tissue=tuple(_tissue_slab(rng, scene.category, p) for p in polygons_mm))
 
 
 def _clip_to_disc(p: np.ndarray, q: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
