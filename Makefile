@@ -79,14 +79,22 @@ eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml
 	$(MSX) localize-video $(DATA)/sim-eval/*.mp4 --model $(MODEL) --out-dir $(OUT)/eval/poses
 	$(MSX) eval $(OUT)/eval/poses/*.poses.h5 --labels $(DATA)/sim-eval/*.labels.h5 --out $(OUT)/eval/report
 
-servo-eval: $(STAMP) ## The paper's running-suture experiment in simulation, A-D, network and ideal localizer
+SERVO_SEEDS ?= 1 2 3
+SERVO_RUN = $(MSX) servo --sim --path $(OUT)/servo/running.yaml
+
+servo-eval: $(STAMP) ## The paper's running-suture experiment in simulation: A-D x SERVO_SEEDS scenes, network and ideal localizer
+	mkdir -p $(OUT)/servo
 	$(MSX) plan-path running --tissue-center 0 0 --tissue-angle 90 --passes 3 --bite 3 --spacing 5 --speed 0.2 \
 	  --out $(OUT)/servo/running.yaml --preview $(OUT)/servo/running.png
-	for c in A B C D; do \
-	  $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$c --localizer network --model $(MODEL) --threads 1 --seed 1 --log $(OUT)/servo/network_$$c.h5 || true; \
-	  $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$c --localizer truth --seed 1 --log $(OUT)/servo/truth_$$c.h5 || true; \
-	  $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$c --localizer network --model $(MODEL) --threads 1 --seed 1 --gain 1 --integral-gain 0 --log $(OUT)/servo/paperlaw_$$c.h5 || true; \
-	done
+	@# The network runs (every tick rendered and localized, about 5 min each on 2 cores), JOBS at a time;
+	@# a run the supervisor stops is a result, not a failure of the target.
+	for s in $(SERVO_SEEDS); do for c in A B C D; do echo "$$c $$s"; done; done | xargs -P $(JOBS) -L 1 sh -c \
+	  '$(SERVO_RUN) --category $$0 --seed $$1 --localizer network --model $(MODEL) --threads 1 --log $(OUT)/servo/network_$$0_s$$1.h5 \
+	   > $(OUT)/servo/network_$$0_s$$1.txt 2>&1 || true'
+	for s in $(SERVO_SEEDS); do for c in A B C D; do \
+	  $(SERVO_RUN) --category $$c --seed $$s --localizer truth --log $(OUT)/servo/truth_$${c}_s$${s}.h5 || true; \
+	  $(SERVO_RUN) --category $$c --seed $$s --localizer truth --gain 1 --integral-gain 0 --log $(OUT)/servo/paperlaw_$${c}_s$${s}.h5 || true; \
+	done; done
 	$(MSX) eval $(OUT)/servo/network_*.h5 --out $(OUT)/servo/report_network
 	$(MSX) eval $(OUT)/servo/truth_*.h5 --out $(OUT)/servo/report_truth
 	$(MSX) eval $(OUT)/servo/paperlaw_*.h5 --out $(OUT)/servo/report_paperlaw

@@ -140,5 +140,8 @@ def make_sensor(kind: str, source: str, noise_mm: float, noise_deg: float, laten
     size = card.input_size[0]
     # Warm the runtime up: its first call allocates and would look like a stale localization.
     runner(np.zeros((1, 3, size, size), np.float32))
-    localizer = Localizer(dish, runner, LocalizerConfig(input_size=size), rng=rng)
-    return LocalizerSensor(localizer, name=f"network ({model_dir.name})")
+    # The loop tracks on its own, with the dipole model and the currents (magsuture.servo.safety): the
+    # video tracker's Kalman filter knows neither and drags the pose after a wrong frame, so each
+    # frame's own pose (the raw estimate) is what the supervisor judges.
+    localizer = Localizer(dish, runner, LocalizerConfig(input_size=size, tracking=False), rng=rng)
+    return LocalizerSensor(localizer, estimate="raw", name=f"network ({model_dir.name})")

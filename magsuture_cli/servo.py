@@ -37,7 +37,9 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--feedback-limit", "feedback_limit_mm_s", type=float, default=4.0, help="Saturation of the feedback term k e + k_i z, mm/s (above the friction's breakaway).")
 @click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=6.0, help="Cap on the commanded tip speed, mm/s.")
 @click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
-@click.option("--stale-timeout", "stale_timeout_s", type=float, default=0.5, help="Zero the coils after this long without a trusted localization, s.")
+@click.option("--stale-timeout", "stale_timeout_s", type=float, default=2.0, help="Zero the coils after this long without a trusted localization, s.")
+@click.option("--max-coast", "max_coast_mm", type=float, default=0.5,
+              help="... or once the predicted tip has moved this far from the last trusted pose without one, mm (0: time only).")
 @click.option("--acquire-frames", type=click.IntRange(min=0), default=5,
               help="Before the path starts, keep the coils off until this many consecutive localizations agree, near the path's start pose (0: trust the first one anywhere).")
 @click.option("--acquire-timeout", "acquire_timeout_s", type=float, default=3.0, help="Stop if the needle is not acquired at the start within this long, s.")
@@ -50,7 +52,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
-            acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, start_prior) -> None:
+            max_coast_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     The coils stay off until the needle is found, steady, at the path's start
@@ -109,7 +111,8 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         result = run_servo(path, rig, source=cam, sensor=sensor, controller=controller, driver=drv, log_path=log_file,
-                           safety=SafetyConfig(stale_timeout_s=stale_timeout_s, acquire_frames=acquire_frames,
+                           safety=SafetyConfig(stale_timeout_s=stale_timeout_s, max_coast_mm=max_coast_mm if max_coast_mm > 0 else None,
+                                               acquire_frames=acquire_frames,
                                                acquire_timeout_s=acquire_timeout_s, acquire_radius_mm=acquire_radius_mm,
                                                search_radius_mm=search_radius_mm if search_radius_mm > 0 else None),
                            polarity=PolarityConfig(enabled=polarity_check, start_prior=start_prior),

@@ -25,11 +25,12 @@ NAN2 = np.full(2, np.nan)
 
 
 def write_run(path, *, n=100, dt=0.05, offset=lambda t: np.array([3.0, 0.0]), rig=False, environment="A", currents=None,
-              loop_ms=None, missed=(), rig_yaml=None, stages=("localize", "control", "total"), events=0):
+              loop_ms=None, missed=(), rig_yaml=None, stages=("localize", "control", "total"), events=0, status=lambda k: 0):
     attrs = {"environment": environment, "rig": "default", "rate_hz": 1 / dt}
     if rig_yaml is not None:
         attrs["rig_yaml"] = rig_yaml
-    with ServoLogWriter(path, stage_names=list(stages), status_names={0: "ok"}, attrs=attrs) as w:
+    names = {0: "ok", 5: "acquiring", 100: "end_of_path", 113: "acquisition_failed"}
+    with ServoLogWriter(path, stage_names=list(stages), status_names=names, attrs=attrs) as w:
         for k in range(n):
             t = k * dt
             ref = np.array([10 * math.cos(t), 10 * math.sin(t)])
@@ -38,7 +39,7 @@ def write_run(path, *, n=100, dt=0.05, offset=lambda t: np.array([3.0, 0.0]), ri
             total = 20.0 if loop_ms is None else loop_ms(k)
             w.tick(tick=k, t_s=t, tip_ref_mm=ref, tip_measured_mm=tip if rig else tip + 0.5, tip_true_mm=NAN2 if rig else tip,
                    center_measured_mm=NAN2, theta_measured=0.0, theta_true=0.0, currents_cmd_A=cur, currents_read_A=np.full(4, np.nan),
-                   status=0, deadline_missed=k in missed, stage_ms=[total / 2, total / 2, total][: len(stages)])
+                   status=status(k), deadline_missed=k in missed, stage_ms=[total / 2, total / 2, total][: len(stages)])
         for e in range(events):
             w.event(t_s=1.0, tick=e, code=1, reason="stop")
     return read_servo_log(path)
@@ -125,3 +126,14 @@ def test_run_name_and_refusals():
         summarize_control([])
     with pytest.raises(InputError):
         ControlConfig(settle_threshold_mm=-1)
+
+
+def test_the_acquisitions_rows_are_not_tracking_and_a_run_that_never_started_has_none(tmp_path):
+    # 10 rows of acquisition with a large error (the reference waits at the start), then the path.
+    run = write_run(tmp_path / "a.servo.h5", offset=lambda t: np.array([3.0, 0.0]) if t >= 0.5 else np.array([9.0, 0.0]),
+                    status=lambda k: 5 if k < 10 else (100 if k == 99 else 0))
+    m = summarize_control([servo_series(run, name="a")])
+    assert m["n_ticks"] == 90 and m["tip_max_mm"] == pytest.approx(3.0) and m["stop"] == "end_of_path"
+    never = write_run(tmp_path / "b.servo.h5", n=20, status=lambda k: 113 if k == 19 else 5)
+    m = summarize_control([servo_series(never, name="b")])
+    assert m["n_ticks"] == 0 and math.isnan(m["tip_rms_mm"]) and m["stop"] == "acquisition_failed"

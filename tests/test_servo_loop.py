@@ -88,7 +88,7 @@ class _StaleAfter(GroundTruthSensor):
 
 
 def test_stale_localization_zeroes(tmp_path):
-    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter())
+    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), safety=SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None))
     assert result.code == Status.STALE_LOCALIZATION
     assert 1.5 < result.t_s <= 1.6
     _assert_zeroed_last(log, Status.STALE_LOCALIZATION)
@@ -96,6 +96,17 @@ def test_stale_localization_zeroes(tmp_path):
     coasting = log.log["status"] == int(Status.COASTING)
     assert coasting.sum() == 15  # ticks between 1.0 s and the 0.5 s timeout
     assert any("localization lost: blood" in r for r in log.event_reasons)
+
+
+@pytest.mark.parametrize("speed_mm_s, stop_after_s, why", [(1.0, 0.5, "travelled 0.5"), (0.1, 2.0, "for 2.0")])
+def test_a_blind_needle_stops_after_the_coast_distance_or_the_timeout_whichever_first(tmp_path, speed_mm_s, stop_after_s, why):
+    # At 1 mm/s the coasted tip has gone 0.5 mm after 0.5 s; at 0.1 mm/s the 2 s timeout comes first.
+    path = SuturePath(PATH.waypoints_mm, speed_mm_s)
+    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), path=path, safety=SafetyConfig(stale_timeout_s=2.0, max_coast_mm=0.5))
+    assert result.code == Status.STALE_LOCALIZATION and why in result.reason
+    lost = log.events["t_s"][log.events["code"] == int(Status.LOCALIZATION_LOST)][0]
+    assert result.t_s - lost == pytest.approx(stop_after_s, abs=0.05)
+    _assert_zeroed_last(log, Status.STALE_LOCALIZATION)
 
 
 def test_leaving_the_workspace_zeroes(tmp_path):

@@ -187,8 +187,11 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         names = servo.attrs.get("status_names")
         names = json.loads(names) if isinstance(names, str) else (names or {})
         stop = str(names.get(str(int(status[-1])), names.get(int(status[-1]), int(status[-1]))))
-        # The acquisition's rows come before the path (coils off, reference at the start): not tracking.
+        # The acquisition's rows come before the path (coils off, reference at the start): not tracking;
+        # a run that never started its path has no tracking row at all (not even its zeroing row).
         keep = status != ACQUIRING_STATUS
+        if not keep[:-1].any():
+            keep[:] = False
         if not keep.all():
             logd = {k: v[keep] for k, v in logd.items()}
     true = logd["tip_true_mm"]

@@ -19,7 +19,9 @@ trusted one; the answer is the pose to control on and a status:
   the prediction is the one that went wrong (a few bad frames drew it away) and
   the track is **re-seeded** on the measurements;
 * without a trusted measurement the loop **coasts** on the prediction;
-* without one for ``stale_timeout_s`` it **stops**;
+* without one for ``stale_timeout_s``, or once the coasted tip has travelled
+  ``max_coast_mm`` from the last trusted pose (a slow needle may coast longer
+  than a fast one: what matters is how far it went unseen), it **stops**;
 * a trusted pose with either needle end outside the workspace (dish radius
   minus the rig's margin) **stops**, as does a tip error above
   ``max_tracking_error_mm`` (a runaway), a non-finite or over-limit command,
@@ -108,6 +110,9 @@ class SafetyConfig:
     ----------
     stale_timeout_s : float
         Longest time without a trusted localization before a stop.
+    max_coast_mm : float or None
+        Longest distance the predicted tip may travel from the last trusted pose
+        without a trusted localization before a stop (None: time only).
     max_jump_mm, max_jump_deg : float
         Largest plausible difference between a measurement and the predicted pose.
     workspace_margin_mm : float or None
@@ -153,7 +158,8 @@ class SafetyConfig:
         (:func:`~magsuture.servo.sensors.contain_in_needle`); None: never.
     """
 
-    stale_timeout_s: float = 0.5
+    stale_timeout_s: float = 2.0
+    max_coast_mm: float | None = 0.5
     max_jump_mm: float = 2.0
     max_jump_deg: float = 8.0
     workspace_margin_mm: float | None = None
@@ -184,7 +190,8 @@ class SafetyConfig:
                 raise ConfigError(f"safety: {name} must be a non-negative number; got {value}")
         positive = ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s",
                     "acquire_timeout_s", "acquire_radius_mm", "acquire_max_deg", "acquire_still_mm", "acquire_still_deg")
-        for name in positive + (("search_radius_mm",) if self.search_radius_mm is not None else ()):
+        optional = tuple(n for n in ("search_radius_mm", "max_coast_mm") if getattr(self, n) is not None)
+        for name in positive + optional:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"safety: {name} must be positive; got {getattr(self, name)}")
         if int(self.readback_bad_ticks) < 1:
@@ -259,6 +266,10 @@ class SafetySupervisor:
         self._lost = False
         self._bad_readbacks = 0
         self._rejected: list[tuple[np.ndarray, float]] = []
+        self._last_trusted_tip: np.ndarray | None = None
+
+    def _tip(self, center: np.ndarray, theta: float) -> np.ndarray:
+        return np.asarray(center, dtype=float) + self.half_length_mm * np.array([math.cos(theta), math.sin(theta)])
 
     def outside_workspace(self, center_mm: np.ndarray, theta: float) -> str | None:
         """Why a pose leaves the workspace (naming the end and its distance), or None."""
@@ -322,6 +333,7 @@ class SafetySupervisor:
             self._rejected = []
         if center is not None:
             self._last_trusted_t = t_s
+            self._last_trusted_tip = self._tip(center, theta)
             if self._lost:
                 events.append((Status.LOCALIZATION_REGAINED, "localization regained"))
                 self._lost = False
@@ -338,6 +350,13 @@ class SafetySupervisor:
             what = "no trusted localization" if self._last_trusted_t is not None else "no localization since the start"
             stop = Stop(Status.STALE_LOCALIZATION, f"{what} for {stale_for:.2f} s (timeout {cfg.stale_timeout_s:g} s); last: {reason}")
             return Assessment(None, None, status, stop, events)
+        if predicted is not None and cfg.max_coast_mm is not None and self._last_trusted_tip is not None:
+            travel = float(np.linalg.norm(self._tip(np.asarray(predicted[0], dtype=float), float(predicted[1])) - self._last_trusted_tip))
+            if travel > cfg.max_coast_mm:
+                stop = Stop(Status.STALE_LOCALIZATION, (
+                    f"the tip travelled {travel:.2f} mm unseen ({stale_for:.2f} s without a trusted localization; "
+                    f"limit {cfg.max_coast_mm:g} mm); last: {reason}"))
+                return Assessment(None, None, status, stop, events)
         if predicted is None:
             return Assessment(None, None, status, None, events)
         return Assessment(np.asarray(predicted[0], dtype=float), float(predicted[1]), status, None, events)
