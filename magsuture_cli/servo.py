@@ -38,7 +38,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=6.0, help="Cap on the commanded tip speed, mm/s.")
 @click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
 @click.option("--stale-timeout", "stale_timeout_s", type=float, default=2.0, help="Zero the coils after this long without a trusted localization, s.")
-@click.option("--max-coast", "max_coast_mm", type=float, default=0.5,
+@click.option("--max-coast", "max_coast_mm", type=float, default=1.0,
               help="... or once the predicted tip has moved this far from the last trusted pose without one, mm (0: time only).")
 @click.option("--acquire-frames", type=click.IntRange(min=0), default=5,
               help="Before the path starts, keep the coils off until this many consecutive localizations agree, near the path's start pose (0: trust the first one anywhere).")

@@ -36,14 +36,27 @@ if "$MSX" --help | grep -q "plan-path"; then
     --out "$OUT/running.yaml" --preview "$OUT/running.png"
 
   say "6/6 servo: closed loop in simulation along that path (honest plant: finite coils, friction, mismatch)"
-  echo "   a) with the network localizer in the loop (category D scene rendered every tick):" >&2
-  if ! "$MSX" servo --path "$OUT/running.yaml" --log "$OUT/servo_network_D.h5" --sim --category D --localizer network \
-       --seconds "${DEMO_SERVO_SECONDS:-40}"; then
-    echo "   -> the safety supervisor stopped it and zeroed the coils (reason above, also in /events of servo_network_D.h5)" >&2
-  fi
-  echo "   b) with the ideal localizer (the true pose), which separates control error from localization error:" >&2
-  "$MSX" servo --path "$OUT/running.yaml" --log "$OUT/servo_truth.h5" --sim --localizer truth --seconds "${DEMO_SERVO_SECONDS:-40}"
-  "$MSX" eval "$OUT/servo_truth.h5" --out "$OUT/report_servo"
+  secs="${DEMO_SERVO_SECONDS:-40}"
+  for c in A D; do
+    echo "   network localizer in the loop, category $c scene rendered every tick ($secs s):" >&2
+    if ! "$MSX" servo --path "$OUT/running.yaml" --log "$OUT/servo_network_$c.h5" --sim --category "$c" --seed 2 \
+         --localizer network --seconds "$secs"; then
+      echo "   -> the safety supervisor stopped it and zeroed the coils (reason above, also in /events of servo_network_$c.h5)" >&2
+    fi
+  done
+  echo "   ideal localizer (the true pose), which separates control error from localization error ($secs s):" >&2
+  "$MSX" servo --path "$OUT/running.yaml" --log "$OUT/servo_truth.h5" --sim --seed 2 --localizer truth --seconds "$secs"
+  "$MSX" eval "$OUT"/servo_network_{A,D}.h5 "$OUT/servo_truth.h5" --out "$OUT/report_servo"
+  "$(dirname "$MSX")/python" - "$OUT/report_servo/metrics.csv" <<'PYTHON' >&2
+import csv, math, sys
+print("\n   closed-loop summary (tip error = true tip vs the path's reference, simulation):")
+for row in csv.DictReader(open(sys.argv[1])):
+    if row["scope"] != "run":
+        continue
+    rms = float(row["tip_rms_mm"] or "nan")
+    what = f"tip RMS {rms:.2f} mm, max {float(row['tip_max_mm']):.2f} mm" if math.isfinite(rms) else "no tracking"
+    print(f"   {row['name']:<18} {float(row['duration_s']):6.1f} s of the path, {what}; ended: {row['stop'].replace('_', ' ')}")
+PYTHON
 fi
 
 say "done: what ran and where it is"
@@ -53,5 +66,5 @@ cat >&2 <<MSG
   poses:                   $OUT/trial_*.poses.h5, overlay $OUT/trial_D.overlay.mp4
   localization report:     $OUT/report_localization/ (metrics.json, metrics.csv, *.png)
   path and its preview:    $OUT/running.yaml, $OUT/running.png
-  servo logs and report:   $OUT/servo_network_D.h5, $OUT/servo_truth.h5, $OUT/report_servo/
+  servo logs and report:   $OUT/servo_network_{A,D}.h5, $OUT/servo_truth.h5, $OUT/report_servo/ (plots: servo_*.png)
 MSG

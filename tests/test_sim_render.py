@@ -260,3 +260,20 @@ def test_signed_distance_agrees_with_opencv(points, sides, turn):
     ours = polygon_signed_distance(pts[:, 0], pts[:, 1], poly)
     theirs = np.array([-cv2.pointPolygonTest(poly.astype(np.float32), (float(x), float(y)), True) for x, y in pts])
     np.testing.assert_allclose(ours, theirs, atol=1e-3)
+
+
+def test_a_servo_scene_puts_the_tissue_where_the_path_sutures_it():
+    from magsuture.control.planning import tissue_band_polygon
+    from magsuture.formats.path import TissueBand
+    from magsuture.sim.scene import with_tissue
+
+    band = tissue_band_polygon(TissueBand((1.0, -2.0), 90.0, 5.0, 30.0))
+    np.testing.assert_allclose(np.sort(band[:, 0]), [-1.5, -1.5, 3.5, 3.5], atol=1e-9)  # 5 mm across x
+    np.testing.assert_allclose(np.sort(band[:, 1]), [-17.0, -17.0, 13.0, 13.0], atol=1e-9)  # 30 mm along y
+    rng = np.random.default_rng(4)
+    for category in "CD":
+        scene = with_tissue(sample_scene(category, rng, image_size=(320, 256)), [band], rng)
+        assert len(scene.tissue) == 1
+        np.testing.assert_allclose(scene.tissue[0].polygon_array_mm(), band)
+    clean = sample_scene("A", rng, image_size=(320, 256))
+    assert with_tissue(clean, [band], rng) is clean  # A and B have no tissue

@@ -155,11 +155,14 @@ class SafetyConfig:
     partial_view_slack_mm : float or None
         A localization that saw at most the needle's length minus this, without
         knowing which part, has its centre placed along the axis from the prior
-        (:func:`~magsuture.servo.sensors.contain_in_needle`); None: never.
+        (:func:`~magsuture.servo.sensors.contain_in_needle`); None: never. (10 mm, trusting
+        the visible part's midpoint once 13.5 mm show, did worse in C and D: the prior
+        is the dipole model's prediction, but the midpoint of a half-seen needle in
+        blood is worse still.)
     """
 
     stale_timeout_s: float = 2.0
-    max_coast_mm: float | None = 0.5
+    max_coast_mm: float | None = 1.0
     max_jump_mm: float = 2.0
     max_jump_deg: float = 8.0
     workspace_margin_mm: float | None = None
