@@ -91,10 +91,11 @@ servo-eval: $(STAMP) ## The paper's running-suture experiment in simulation: A-D
 	for s in $(SERVO_SEEDS); do for c in A B C D; do echo "$$c $$s"; done; done | xargs -P $(JOBS) -L 1 sh -c \
 	  '$(SERVO_RUN) --category $$0 --seed $$1 --localizer network --model $(MODEL) --threads 1 --log $(OUT)/servo/network_$$0_s$$1.h5 \
 	   > $(OUT)/servo/network_$$0_s$$1.txt 2>&1 || true'
-	for s in $(SERVO_SEEDS); do for c in A B C D; do \
-	  $(SERVO_RUN) --category $$c --seed $$s --localizer truth --log $(OUT)/servo/truth_$${c}_s$${s}.h5 || true; \
-	  $(SERVO_RUN) --category $$c --seed $$s --localizer truth --gain 1 --integral-gain 0 --log $(OUT)/servo/paperlaw_$${c}_s$${s}.h5 || true; \
-	done; done
+	@# The ideal localizer reads no image: the category does not matter, one run per seed.
+	for s in $(SERVO_SEEDS); do \
+	  $(SERVO_RUN) --seed $$s --localizer truth --log $(OUT)/servo/truth_s$$s.h5 || true; \
+	  $(SERVO_RUN) --seed $$s --localizer truth --gain 1 --integral-gain 0 --log $(OUT)/servo/paperlaw_s$$s.h5 || true; \
+	done
 	$(MSX) eval $(OUT)/servo/network_*.h5 --out $(OUT)/servo/report_network
 	$(MSX) eval $(OUT)/servo/truth_*.h5 --out $(OUT)/servo/report_truth
 	$(MSX) eval $(OUT)/servo/paperlaw_*.h5 --out $(OUT)/servo/report_paperlaw

@@ -430,3 +430,26 @@ def test_a_killed_run_leaves_a_readable_log(tmp_path):
     assert np.all(np.diff(log.log["t_s"]) > 0)
     assert np.all(np.isfinite(log.log["tip_true_mm"]))
     assert log.event_reasons[0].startswith("servo started")
+
+
+class _PartialStaticLookAlike(GroundTruthSensor):
+    """A localizer that sees 6 mm of something lying still where the needle started, and not the needle."""
+
+    def measure(self, frame, t_s, expect=None):
+        if self.start is None:
+            self.start = super().measure(frame, t_s)
+        c, th = self.start.center_mm, self.start.theta
+        u = np.array([np.cos(th), np.sin(th)])
+        seen = np.array([c - 3.0 * u, c + 3.0 * u])
+        return Measurement(c, th, True, "", 0.0, seen, "both")
+
+
+def test_a_partly_seen_static_look_alike_is_not_carried_along_by_the_prediction(tmp_path):
+    # Were partial views placed from the model's prediction while tracking, this pose would move as the
+    # model says, pass the static check, and the needle would run off; measured as it is, it is caught.
+    sensor = _PartialStaticLookAlike()
+    sensor.start = None
+    result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=SafetyConfig(max_tracking_error_mm=40.0), plant=PlantConfig())
+    assert result.code == Status.LOCALIZATION_UNRESPONSIVE
+    assert result.t_s < 4.0
+    np.testing.assert_array_equal(driver.applied_A, 0.0)

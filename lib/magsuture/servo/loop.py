@@ -340,9 +340,13 @@ def run_servo(
                 expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
                                      min(90.0, 2.0 * safety.max_jump_deg))
             measurement = measure(frame, t, expect)
-            prior = acquisition.start_center_mm if t_path0 is None else (None if predicted is None else predicted[0])
-            if prior is not None and safety.partial_view_slack_mm is not None:
-                measurement = contain_in_needle(measurement, prior, 2.0 * half_mm, slack_mm=safety.partial_view_slack_mm)
+            if t_path0 is None and safety.partial_view_slack_mm is not None:
+                # Only at the start, where the prior is where the needle physically lies (coils off). While
+                # tracking, the prior is the model's prediction: a partial view placed from it inherits the
+                # prediction, passes every consistency check built on it, and a static look-alike carried
+                # along that way lets the needle run away (simulated D, seed 3: 34 mm RMS before the stop).
+                measurement = contain_in_needle(measurement, acquisition.start_center_mm, 2.0 * half_mm,
+                                                slack_mm=safety.partial_view_slack_mm)
             acquiring = False
             if t_path0 is None:
                 step = acquisition.offer(measurement, t)

@@ -153,12 +153,11 @@ class SafetyConfig:
         A re-seed moves the track at most this far from the prediction; measurements
         further off are another object, however steady.
     partial_view_slack_mm : float or None
-        A localization that saw at most the needle's length minus this, without
-        knowing which part, has its centre placed along the axis from the prior
-        (:func:`~magsuture.servo.sensors.contain_in_needle`); None: never. (10 mm, trusting
-        the visible part's midpoint once 13.5 mm show, did worse in C and D: the prior
-        is the dipole model's prediction, but the midpoint of a half-seen needle in
-        blood is worse still.)
+        While the needle is acquired, a localization that saw at most the needle's
+        length minus this, without knowing which part, has its centre placed along the
+        axis from the start pose (:func:`~magsuture.servo.sensors.contain_in_needle`);
+        None: never. Not while tracking: there the prior would be the model's own
+        prediction, and a measurement placed from it can no longer contradict it.
     """
 
     stale_timeout_s: float = 2.0
