@@ -444,12 +444,44 @@ class _PartialStaticLookAlike(GroundTruthSensor):
         return Measurement(c, th, True, "", 0.0, seen, "both")
 
 
-def test_a_partly_seen_static_look_alike_is_not_carried_along_by_the_prediction(tmp_path):
-    # Were partial views placed from the model's prediction while tracking, this pose would move as the
-    # model says, pass the static check, and the needle would run off; measured as it is, it is caught.
+def test_a_partly_seen_static_look_alike_is_carried_along_only_as_far_as_the_needle_may_coast(tmp_path):
+    # A partial view placed from the model's prediction moves as the model says and passes every check
+    # built on it: left unbounded, the loop completed the path on this look-alike while the needle slid
+    # away. The model may carry it only max_coast_mm along the axis, then the loop coasts and stops.
     sensor = _PartialStaticLookAlike()
     sensor.start = None
-    result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=SafetyConfig(max_tracking_error_mm=40.0), plant=PlantConfig())
-    assert result.code == Status.LOCALIZATION_UNRESPONSIVE
-    assert result.t_s < 4.0
+    safety = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=1.0)
+    result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=safety, plant=PlantConfig())
+    assert result.code == Status.STALE_LOCALIZATION and result.t_s < 4.0
+    assert any("only part of the needle seen while the model moved it" in r for r in log.event_reasons)
     np.testing.assert_array_equal(driver.applied_A, 0.0)
+    # Unbounded (max_coast_mm None), the same run ends the path on the look-alike, the needle unseen.
+    unbounded = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=None)
+    sensor.start = None
+    assert _run(tmp_path, sensor=sensor, safety=unbounded, plant=PlantConfig())[0].code == Status.END_OF_PATH
+
+
+class _TailOnlyFor(GroundTruthSensor):
+    """The true pose, but for a while only 8 mm by the tail are seen (both ends called visible)."""
+
+    def __init__(self, t0, t1):
+        super().__init__()
+        self.t0, self.t1 = t0, t1
+
+    def measure(self, frame, t_s, expect=None):
+        m = super().measure(frame, t_s)
+        if not (self.t0 <= t_s < self.t1):
+            return m
+        u = np.array([np.cos(m.theta), np.sin(m.theta)])
+        tail = m.center_mm - 11.75 * u
+        seen = np.array([tail, tail + 8.0 * u])
+        return Measurement(seen.mean(axis=0), m.theta, True, "", 0.0, seen, "both")
+
+
+def test_a_short_partial_stretch_is_bridged_by_the_prediction(tmp_path):
+    # 0.5 s of tail-only views at 1 mm/s: 0.5 mm along the axis, within the 1 mm the model may carry.
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 1.5))
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
+    # Taken as they are (midpoints 7.9 mm short), the same views are jumps the supervisor rejects.
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 1.5), safety=SafetyConfig(partial_view_slack_mm=None))
+    assert int(Status.REJECTED_JUMP) in log.log["status"].tolist()

@@ -58,7 +58,7 @@ from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
-from magsuture.servo.sensors import contain_in_needle
+from magsuture.servo.sensors import contain_in_needle, is_partial_view, missing
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
 
@@ -314,6 +314,7 @@ def run_servo(
         last_progress_ticks = 0
         end_t = reference.duration_s + loop.settle_s
         t_path0: float | None = None if acquisition is not None else 0.0
+        along_blind_mm = 0.0  # predicted travel along the axis since a view that fixed the needle's place on it
         while stop is None:
             t = clock.now(k)
             tick_start = time.perf_counter()
@@ -340,13 +341,25 @@ def run_servo(
                 expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
                                      min(90.0, 2.0 * safety.max_jump_deg))
             measurement = measure(frame, t, expect)
-            if t_path0 is None and safety.partial_view_slack_mm is not None:
-                # Only at the start, where the prior is where the needle physically lies (coils off). While
-                # tracking, the prior is the model's prediction: a partial view placed from it inherits the
-                # prediction, passes every consistency check built on it, and a static look-alike carried
-                # along that way lets the needle run away (simulated D, seed 3: 34 mm RMS before the stop).
-                measurement = contain_in_needle(measurement, acquisition.start_center_mm, 2.0 * half_mm,
-                                                slack_mm=safety.partial_view_slack_mm)
+            slack = safety.partial_view_slack_mm
+            if slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack):
+                if t_path0 is None:
+                    # At the start the prior is where the needle physically lies (coils off).
+                    measurement = contain_in_needle(measurement, acquisition.start_center_mm, 2.0 * half_mm, slack_mm=slack)
+                elif predicted is not None:
+                    # While tracking the prior is the model's prediction, and a view placed from it cannot
+                    # contradict it along the axis: the model may carry it only as far as it may coast.
+                    u = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
+                    along_blind_mm += abs(float((np.asarray(predicted[0]) - pose_for_prediction[0]) @ u))
+                    if safety.max_coast_mm is None or along_blind_mm <= safety.max_coast_mm:
+                        measurement = contain_in_needle(measurement, predicted[0], 2.0 * half_mm, slack_mm=slack)
+                    else:
+                        measurement = missing(f"only part of the needle seen while the model moved it {along_blind_mm:.2f} mm "
+                                              f"along its axis (limit {safety.max_coast_mm:g} mm): its place along the axis is unknown")
+                else:
+                    measurement = missing("only part of the needle seen, and no prediction to place it from")
+            elif measurement.ok:
+                along_blind_mm = 0.0
             acquiring = False
             if t_path0 is None:
                 step = acquisition.offer(measurement, t)

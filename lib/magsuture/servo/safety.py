@@ -112,7 +112,8 @@ class SafetyConfig:
         Longest time without a trusted localization before a stop.
     max_coast_mm : float or None
         Longest distance the predicted tip may travel from the last trusted pose
-        without a trusted localization before a stop (None: time only).
+        without a trusted localization before a stop, and the most a partial view may be
+        carried along the axis by the prediction (None: time only, partial views without bound).
     max_jump_mm, max_jump_deg : float
         Largest plausible difference between a measurement and the predicted pose.
     workspace_margin_mm : float or None
@@ -153,11 +154,13 @@ class SafetyConfig:
         A re-seed moves the track at most this far from the prediction; measurements
         further off are another object, however steady.
     partial_view_slack_mm : float or None
-        While the needle is acquired, a localization that saw at most the needle's
-        length minus this, without knowing which part, has its centre placed along the
-        axis from the start pose (:func:`~magsuture.servo.sensors.contain_in_needle`);
-        None: never. Not while tracking: there the prior would be the model's own
-        prediction, and a measurement placed from it can no longer contradict it.
+        A localization that saw at most the needle's length minus this, without
+        knowing which part, fixes the axis but not the place along it: its centre is
+        placed along the axis from the prior (:func:`~magsuture.servo.sensors.contain_in_needle`),
+        the start pose while acquiring and the model's prediction while tracking, and
+        the latter only for ``max_coast_mm`` of predicted travel along the axis since a
+        view that fixed it (then the frame counts as no localization). None: a partial
+        view is taken as it is.
     """
 
     stale_timeout_s: float = 2.0
