@@ -181,6 +181,8 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         Run name for tables and plots.
     """
     logd = servo.log
+    # A simulation has a true tip in its rows (a run stopped at the acquisition too, before its rows are dropped).
+    simulated = bool(np.isfinite(logd["tip_true_mm"]).all(1).any())
     status = logd.get("status")
     stop = ""
     if status is not None and len(status):
@@ -195,7 +197,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         if not keep.all():
             logd = {k: v[keep] for k, v in logd.items()}
     true = logd["tip_true_mm"]
-    if np.isfinite(true).all(1).any():
+    if simulated:
         tip, source = true, "true"
     else:
         tip, source = logd["tip_measured_mm"], "measured"
