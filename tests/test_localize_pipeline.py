@@ -17,6 +17,7 @@ from magsuture.localize import (
     Localizer,
     LocalizerConfig,
     NetGeometry,
+    PoseEstimate,
     Status,
     TrackStatus,
     analyse_mask,
@@ -441,3 +442,22 @@ def test_an_expected_axis_sets_aside_a_bigger_look_alike_crossing_the_gate():
     assert not est.detected and "no line along the expected axis" in est.reason
     with pytest.raises(InputError, match="max_angle_deg"):
         Expectation(expected, theta, 5.0, max_angle_deg=120.0)
+
+
+def test_the_overlay_shows_how_a_detected_pose_was_found():
+    from dataclasses import replace as _replace
+
+    from magsuture.localize import LocalizationResult
+    from magsuture.localize.overlay import draw_overlay
+
+    est = PoseEstimate.from_mm(DISH, np.array([-5.0, 3.0]), 0.4, needle_length_mm=NEEDLE_LENGTH_MM, bits=bits_for(0.4))
+    frame = np.zeros((1024, 1280, 3), np.uint8)
+
+    def drawn(raw):
+        res = LocalizationResult(frame_index=7, time_s=0.2, raw=raw, filtered=raw, track_status=TrackStatus.OFF,
+                                 flip_corrected=False, timings_ms={})
+        return draw_overlay(frame, res, GEO)[40:72, :900]  # the band of the second line
+
+    plain = drawn(est)
+    noted = drawn(_replace(est, reason="centre placed from the tip: the frame does not confirm the tail's end"))
+    assert np.count_nonzero(noted) > np.count_nonzero(plain) + 500

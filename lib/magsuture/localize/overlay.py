@@ -58,8 +58,14 @@ def draw_overlay(frame_bgr: np.ndarray, result: LocalizationResult, geometry: Ne
     status = Status(raw.status).name
     bits = " ".join(f"{b:.2f}" for b in raw.bits)
     text = f"frame {result.frame_index}  {status}  theta {np.degrees(raw.theta):7.1f} deg  bits {bits}" if raw.detected else f"frame {result.frame_index}  {status}: {raw.reason}"
-    for color, thick in (((0, 0, 0), 4), ((255, 255, 255), 1)):
-        cv2.putText(out, text, (16, 32), cv2.FONT_HERSHEY_SIMPLEX, 0.8, color, thick + 1, cv2.LINE_AA)
+    lines = [text]
+    if raw.detected and raw.reason:
+        # How the pose was found ("centre placed from the tip", "found in the input turned by 90 deg").
+        lines.append(raw.reason if len(raw.reason) <= 100 else raw.reason[:97] + "...")
+    for row, line in enumerate(lines):
+        scale = 0.8 if row == 0 else 0.6
+        for color, thick in (((0, 0, 0), 4), ((255, 255, 255), 1)):
+            cv2.putText(out, line, (16, 32 + 28 * row), cv2.FONT_HERSHEY_SIMPLEX, scale, color, thick + 1, cv2.LINE_AA)
     return out
 
 
