@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from magsuture.errors import InputError
+from magsuture.frames import needle_endpoints
 
-__all__ = ["Expectation", "expectation_region"]
+__all__ = ["Expectation", "expectation_region", "expected_segment_net", "near_segment"]
 
 
 @dataclass(frozen=True)
@@ -59,8 +60,22 @@ class Expectation:
 
     def segment_mm(self, needle_length_mm: float) -> np.ndarray:
         """The expected needle's ends ``[tail, tip]``, shape (2, 2), mm."""
-        h = 0.5 * needle_length_mm * np.array([math.cos(self.theta), math.sin(self.theta)])
-        return np.stack([self.center_mm - h, self.center_mm + h])
+        tip, tail = needle_endpoints(self.center_mm, self.theta, needle_length_mm)
+        return np.stack([tail, tip])
+
+
+def near_segment(points: np.ndarray, a: np.ndarray, b: np.ndarray, radius: float) -> np.ndarray:
+    """Which of ``points`` (N, 2) lie within ``radius`` of the segment ``a``-``b`` (same units)."""
+    ab = b - a
+    L2 = float(ab @ ab)
+    t = np.clip(((points - a) @ ab) / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(points))
+    d = points - (a + t[:, None] * ab)
+    return np.einsum("ij,ij->i", d, d) <= radius * radius
+
+
+def expected_segment_net(geometry, expectation: Expectation, needle_length_mm: float) -> np.ndarray:
+    """The expected needle's ends ``[tail, tip]`` in network-input pixels, shape (2, 2)."""
+    return np.asarray(geometry.frame_to_net(geometry.dish.mm_to_px(expectation.segment_mm(needle_length_mm))), dtype=float)
 
 
 def expectation_region(geometry, expectation: Expectation, needle_length_mm: float) -> np.ndarray:
@@ -79,8 +94,7 @@ def expectation_region(geometry, expectation: Expectation, needle_length_mm: flo
         True where the localizer may look (a stadium around the expected segment).
     """
     s = int(geometry.input_size)
-    ends = geometry.frame_to_net(geometry.dish.mm_to_px(expectation.segment_mm(needle_length_mm)))
-    a, b = np.asarray(ends[0], dtype=float), np.asarray(ends[1], dtype=float)
+    a, b = expected_segment_net(geometry, expectation, needle_length_mm)
     r = float(geometry.length_mm_to_net_px(expectation.radius_mm))
     region = np.zeros((s, s), dtype=bool)
     # Only the bounding box of the stadium is evaluated (the gate is small beside the dish).
@@ -92,9 +106,5 @@ def expectation_region(geometry, expectation: Expectation, needle_length_mm: flo
         return region
     ys, xs = np.mgrid[r0:r1, c0:c1]
     px = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(float)
-    ab = b - a
-    L2 = float(ab @ ab)
-    t = np.clip(((px - a) @ ab) / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(px))
-    d = px - (a + t[:, None] * ab)
-    region[r0:r1, c0:c1] = (np.einsum("ij,ij->i", d, d) <= r * r).reshape(r1 - r0, c1 - c0)
+    region[r0:r1, c0:c1] = near_segment(px, a, b, r).reshape(r1 - r0, c1 - c0)
     return region

@@ -30,7 +30,7 @@ from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.correction import correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
-from magsuture.localize.expectation import Expectation, expectation_region
+from magsuture.localize.expectation import Expectation, expectation_region, expected_segment_net, near_segment
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
 from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
@@ -182,15 +182,6 @@ def _refit_along(line: LineFit, points: np.ndarray, expected_axis: tuple[np.ndar
         inliers=np.zeros(len(points), dtype=bool),
         reason=f"no line along the expected axis (lines found {off} deg off it, limit {math.degrees(max_angle):.0f} deg)",
     )
-
-
-def _segment_band(points: np.ndarray, a: np.ndarray, b: np.ndarray, half_width: float) -> np.ndarray:
-    """Which points (N, 2) lie within ``half_width`` of the segment a-b."""
-    ab = b - a
-    L2 = float(ab @ ab)
-    t = np.clip(((points - a) @ ab) / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(points))
-    d = points - (a + t[:, None] * ab)
-    return np.einsum("ij,ij->i", d, d) <= half_width * half_width
 
 
 def analyse_mask(
@@ -366,7 +357,7 @@ def analyse_mask(
     if bias is not None:
         # The needle's pixels for the bias update: every mask pixel near its visible axis.
         nz = cv2.findNonZero(mask.view(np.uint8)).reshape(-1, 2)
-        near = _segment_band(nz.astype(float), ends_net[0], ends_net[1], config.debias_band_widths * width_px)
+        near = near_segment(nz.astype(float), ends_net[0], ends_net[1], config.debias_band_widths * width_px)
         used = np.zeros_like(mask)
         used[nz[near, 1], nz[near, 0]] = True
         timings["debias"] += (clock() - t6) * 1e3
@@ -671,8 +662,8 @@ class Localizer:
     def _search(self, expect: Expectation) -> _Search:
         axis = None
         if expect.max_angle_deg is not None:
-            ends = self.geometry.frame_to_net(self.geometry.dish.mm_to_px(expect.segment_mm(self.config.needle_length_mm)))
-            axis = (np.asarray(ends[1] - ends[0], dtype=float), math.radians(expect.max_angle_deg))
+            tail, tip = expected_segment_net(self.geometry, expect, self.config.needle_length_mm)
+            axis = (tip - tail, math.radians(expect.max_angle_deg))
         return _Search(self.expected_region(expect), axis)
 
     def roi_window(self) -> tuple[slice, slice] | None:

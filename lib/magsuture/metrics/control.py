@@ -10,7 +10,6 @@ A coil counts as saturated at ``|I| >= saturation_fraction * I_max``.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -21,6 +20,8 @@ import yaml
 
 from magsuture.errors import InputError
 from magsuture.formats.servo_log import ServoLog
+from magsuture.servo.metrics import status_names_of
+from magsuture.servo.safety import Status
 
 __all__ = [
     "ControlConfig",
@@ -34,9 +35,6 @@ __all__ = [
     "control_notes",
     "run_name",
 ]
-
-ACQUIRING_STATUS = 5
-"""``/log/status`` of a tick before the path started (``magsuture.servo.safety.Status.ACQUIRING``)."""
 
 DEFAULT_CURRENT_LIMIT_A = 10.0
 """``I_max`` of the default rig, used when a log does not name its rig's limit."""
@@ -186,12 +184,11 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
     status = logd.get("status")
     stop = ""
     if status is not None and len(status):
-        names = servo.attrs.get("status_names")
-        names = json.loads(names) if isinstance(names, str) else (names or {})
-        stop = str(names.get(str(int(status[-1])), names.get(int(status[-1]), int(status[-1]))))
+        names = {int(k): v for k, v in status_names_of(servo).items()}
+        stop = str(names.get(int(status[-1]), int(status[-1])))
         # The acquisition's rows come before the path (coils off, reference at the start): not tracking;
         # a run that never started its path has no tracking row at all (not even its zeroing row).
-        keep = status != ACQUIRING_STATUS
+        keep = status != int(Status.ACQUIRING)
         if not keep[:-1].any():
             keep[:] = False
         if not keep.all():

@@ -19,7 +19,7 @@ import numpy as np
 from magsuture.formats.servo_log import ServoLog
 from magsuture.servo.safety import Status
 
-__all__ = ["TrackingSummary", "TimingSummary", "tracking_summary", "timing_summary"]
+__all__ = ["TrackingSummary", "TimingSummary", "tracking_summary", "timing_summary", "status_names_of"]
 
 
 def _rms(x: np.ndarray) -> float:
@@ -77,7 +77,7 @@ def tracking_summary(log: ServoLog) -> TrackingSummary:
     err_true = np.linalg.norm(true - ref, axis=1)
     err_meas = np.linalg.norm(meas - ref, axis=1)
     err_loc = np.linalg.norm(meas - true, axis=1)
-    names = {int(k): v for k, v in _status_names(log).items()}
+    names = {int(k): v for k, v in status_names_of(log).items()}
     counts: dict[str, int] = {}
     for code in np.unique(status):
         counts[names.get(int(code), str(int(code)))] = int(np.sum(status == code))
@@ -97,7 +97,8 @@ def tracking_summary(log: ServoLog) -> TrackingSummary:
     )
 
 
-def _status_names(log: ServoLog) -> dict:
+def status_names_of(log: ServoLog) -> dict:
+    """``{code: name}`` of a log's ``status`` column (the file's own table, else this version's)."""
     import json
 
     raw = log.attrs.get("status_names")

@@ -46,7 +46,7 @@ from enum import IntEnum
 import numpy as np
 
 from magsuture.errors import ConfigError
-from magsuture.frames import angle_difference, wrap_angle
+from magsuture.frames import angle_difference, needle_endpoints, wrap_angle
 from magsuture.rig import Rig
 from magsuture.servo.sensors import Measurement
 
@@ -274,7 +274,7 @@ class SafetySupervisor:
         self._last_trusted_tip: np.ndarray | None = None
 
     def _tip(self, center: np.ndarray, theta: float) -> np.ndarray:
-        return np.asarray(center, dtype=float) + self.half_length_mm * np.array([math.cos(theta), math.sin(theta)])
+        return needle_endpoints(center, theta, 2.0 * self.half_length_mm)[0]
 
     def outside_workspace(self, center_mm: np.ndarray, theta: float) -> str | None:
         """Why a pose leaves the workspace (naming the end and its distance), or None."""

@@ -192,17 +192,23 @@ class LocalizerSensor:
         return Measurement(center, theta, True, getattr(est, "reason", "") or "", 0.0, visible, str(getattr(est, "basis", "") or ""))
 
 
+def _seen_span(m: Measurement) -> tuple[float, float] | None:
+    """The visible part of a midpoint-placed measurement along its axis, relative to its centre (mm), or None."""
+    if not m.ok or m.visible_mm is None or m.basis not in ("both", "guess"):
+        return None
+    u = np.array([math.cos(m.theta), math.sin(m.theta)])
+    s = (np.asarray(m.visible_mm, dtype=float) - np.asarray(m.center_mm, dtype=float)) @ u
+    return float(s.min()), float(s.max())
+
+
 def is_partial_view(m: Measurement, needle_length_mm: float = NEEDLE_LENGTH_MM, *, slack_mm: float = 3.0) -> bool:
     """Whether ``m`` saw at most ``needle_length_mm - slack_mm`` of the needle without knowing which part.
 
     Such a measurement fixes the needle's axis (across it and in heading) but not its
     position along it (``basis`` ``both`` or ``guess``: the centre is the visible part's midpoint).
     """
-    if not m.ok or m.visible_mm is None or m.basis not in ("both", "guess"):
-        return False
-    u = np.array([math.cos(m.theta), math.sin(m.theta)])
-    s = (np.asarray(m.visible_mm, dtype=float) - np.asarray(m.center_mm, dtype=float)) @ u
-    return float(s.max() - s.min()) < needle_length_mm - slack_mm
+    span = _seen_span(m)
+    return span is not None and span[1] - span[0] < needle_length_mm - slack_mm
 
 
 def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
@@ -230,12 +236,12 @@ def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length
     Measurement
         With the centre moved along the axis (its reason says by how much), or ``m``.
     """
-    if not is_partial_view(m, needle_length_mm, slack_mm=slack_mm):
+    span = _seen_span(m)
+    if span is None or span[1] - span[0] >= needle_length_mm - slack_mm:
         return m
+    lo_seen, hi_seen = span
     u = np.array([math.cos(m.theta), math.sin(m.theta)])
     c = np.asarray(m.center_mm, dtype=float)
-    s = (np.asarray(m.visible_mm, dtype=float) - c) @ u
-    lo_seen, hi_seen = float(s.min()), float(s.max())
     half = 0.5 * needle_length_mm
     shift = float(np.clip((np.asarray(prior_center_mm, dtype=float) - c) @ u, hi_seen - half, lo_seen + half))
     if shift == 0.0:
