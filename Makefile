@@ -94,7 +94,7 @@ servo-eval: $(STAMP) ## The paper's running-suture experiment in simulation: A-D
 	@# The ideal localizer reads no image: the category does not matter, one run per seed.
 	for s in $(SERVO_SEEDS); do \
 	  $(SERVO_RUN) --seed $$s --localizer truth --log $(OUT)/servo/truth_s$$s.h5 || true; \
-	  $(SERVO_RUN) --seed $$s --localizer truth --gain 1 --integral-gain 0 --log $(OUT)/servo/paperlaw_s$$s.h5 || true; \
+	  $(SERVO_RUN) --seed $$s --localizer truth --gain 1 --integral-gain 0 --friction-compensation 0 --log $(OUT)/servo/paperlaw_s$$s.h5 || true; \
 	done
 	$(MSX) eval $(OUT)/servo/network_*.h5 --out $(OUT)/servo/report_network
 	$(MSX) eval $(OUT)/servo/truth_*.h5 --out $(OUT)/servo/report_truth

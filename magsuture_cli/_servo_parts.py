@@ -19,8 +19,8 @@ def rig_file_text(name_or_path: str) -> str:
     return path.read_text()
 
 
-def plant_config_from(preset: str, yaml_file: str | None):
-    """A PlantConfig: the preset, then the YAML file's fields (unknown keys refused)."""
+def plant_config_from(preset: str, yaml_file: str | None, rig=None):
+    """A PlantConfig: the preset (``ideal``: the model of ``rig``), then the YAML file's fields (unknown keys refused)."""
     from dataclasses import fields, replace
 
     import yaml
@@ -28,7 +28,7 @@ def plant_config_from(preset: str, yaml_file: str | None):
     from magsuture.formats.common import reject_unknown_keys
     from magsuture.sim.plant import PlantConfig
 
-    config = PlantConfig.ideal() if preset == "ideal" else PlantConfig()
+    config = PlantConfig.ideal(rig) if preset == "ideal" else PlantConfig()
     if yaml_file:
         body = yaml.safe_load(Path(yaml_file).read_text()) or {}
         if not isinstance(body, dict):

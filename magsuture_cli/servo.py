@@ -26,7 +26,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--seconds", "max_seconds", type=float, default=None, help="Stop after this many seconds even if the path is not done.")
 @click.option("--realtime", is_flag=True, help="Pace a simulation at the wall clock (a rig always is).")
 @click.option("--seed", type=int, default=0, help="Seed of the simulation's randomness (plant mismatch, noise).")
-@click.option("--plant", "plant_preset", type=click.Choice(["finite", "ideal"]), default="finite", help="Simulated plant: finite coils with friction and mismatch, or the controller's own dipole model.")
+@click.option("--plant", "plant_preset", type=click.Choice(["finite", "ideal"]), default="finite", help="Simulated plant: finite coils with friction and mismatch, or the controller's own model (dipoles and the rig's friction).")
 @click.option("--plant-config", type=click.Path(exists=True, dir_okay=False), default=None, help="YAML of PlantConfig fields overriding --plant (friction, mismatch_scale, substep_s ...).")
 @click.option("--noise-mm", type=float, default=0.0, help="Ground-truth localizer: gaussian noise per centre coordinate, mm.")
 @click.option("--noise-deg", type=float, default=0.0, help="Ground-truth localizer: gaussian heading noise, degrees.")
@@ -34,6 +34,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--dropout", type=float, default=0.0, help="Ground-truth localizer: probability of a frame without a pose.")
 @click.option("--gain", "gain_per_s", type=float, default=2.0, help="Tip-tracking gain k, 1/s.")
 @click.option("--integral-gain", "integral_gain_per_s2", type=float, default=1.0, help="Integral gain k_i against friction's steady lag, 1/s^2 (0 with --gain 1: the paper's law).")
+@click.option("--friction-compensation", type=float, default=1.0, show_default=True, help="Fraction of the rig's sliding friction fed forward into the currents (0 with --gain 1 --integral-gain 0: the paper's law).")
 @click.option("--feedback-limit", "feedback_limit_mm_s", type=float, default=4.0, help="Saturation of the feedback term k e + k_i z, mm/s (above the friction's breakaway).")
 @click.option("--speed-limit", "tip_speed_limit_mm_s", type=float, default=6.0, help="Cap on the commanded tip speed, mm/s.")
 @click.option("--reverse", type=click.Choice(["allow", "turn"]), default="allow", help="When the tip must go backwards: back up tail first (paper) or turn toward the path.")
@@ -51,7 +52,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
-            integral_gain_per_s2, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
+            integral_gain_per_s2, friction_compensation, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
             max_coast_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
@@ -82,7 +83,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     rng = np.random.default_rng(seed)
     if (source == "sim") != (driver == "sim"):
         raise InputError(f"--source {source} with --driver {driver}: the simulated plant moves only with --driver sim, and --driver sim drives only --source sim")
-    cam, drv, dish = make_source(source, path, rig, plant_config_from(plant_preset, plant_config), rng, category,
+    cam, drv, dish = make_source(source, path, rig, plant_config_from(plant_preset, plant_config, rig), rng, category,
                                  render=localizer == "network")
     if dish_file:
         from magsuture.formats.dish import read_dish
@@ -93,7 +94,8 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     sensor = make_sensor(localizer, source, noise_mm, noise_deg, latency_ms / 1e3, dropout, rng, dish=dish, model=model,
                          backend=backend, threads=threads)
     controller = TipController(rig, ControllerConfig(
-        gain_per_s=gain_per_s, integral_gain_per_s2=integral_gain_per_s2, feedback_limit_mm_s=feedback_limit_mm_s, tip_speed_limit_mm_s=tip_speed_limit_mm_s, reverse=reverse,
+        gain_per_s=gain_per_s, integral_gain_per_s2=integral_gain_per_s2, friction_compensation=friction_compensation,
+        feedback_limit_mm_s=feedback_limit_mm_s, tip_speed_limit_mm_s=tip_speed_limit_mm_s, reverse=reverse,
     ))
     environment = category if source == "sim" else "rig"
     attrs = {"rig_yaml": rig_file_text(rig_name), "environment": environment, "source": source, "driver": driver, "localizer": localizer,

@@ -141,13 +141,51 @@ def test_config_refuses_bad_values():
         ControllerConfig(gain_per_s=0)
 
 
-def test_predict_pose_matches_the_model_plant():
+def test_predict_pose_without_friction_matches_the_model_plant():
     plant = Plant(RIG, replace(PlantConfig.ideal(), substep_s=1e-4), rng=np.random.default_rng(0), centre_m=(0.002, -0.001), theta=0.5)
     currents = np.array([2.0, -1.0, 0.5, 1.5])
-    center, theta = predict_pose(RIG, np.array([2.0, -1.0]), 0.5, currents, 0.1)
+    center, theta = predict_pose(RIG, np.array([2.0, -1.0]), 0.5, currents, 0.1, friction_scale=0.0)
     state = plant.step(currents, 0.1)
     np.testing.assert_allclose(center, state.centre_m * 1e3, atol=2e-4)
     assert theta == pytest.approx(state.theta, abs=1e-4)
+
+
+def _plant_with_rig_friction(static_ratio):
+    config = replace(
+        PlantConfig.ideal(), substep_s=1e-4, friction=True,
+        kinetic_friction_N=RIG.friction_force_N, static_friction_N=static_ratio * RIG.friction_force_N,
+        kinetic_friction_torque_N_m=RIG.friction_torque_N_m, static_friction_torque_N_m=static_ratio * RIG.friction_torque_N_m,
+    )
+    return Plant(RIG, config, rng=np.random.default_rng(0), centre_m=(0.002, -0.001), theta=0.5)
+
+
+def test_predict_pose_with_friction_matches_a_sliding_plant_with_the_rigs_friction():
+    # 6 A drive the needle well past the breakaway: it slides at (|h.F| - f) / c_t and turns likewise.
+    currents = np.array([6.0, -3.0, 1.5, 4.5])
+    state = _plant_with_rig_friction(1.0).step(currents, 0.1)
+    center, theta = predict_pose(RIG, np.array([2.0, -1.0]), 0.5, currents, 0.1)
+    np.testing.assert_allclose(center, state.centre_m * 1e3, atol=2e-3)  # 0.4 mm and 8 deg in one midpoint step
+    assert theta == pytest.approx(state.theta, abs=3e-4)
+    free, free_theta = predict_pose(RIG, np.array([2.0, -1.0]), 0.5, currents, 0.1, friction_scale=0.0)
+    assert np.linalg.norm(free - center) > 0.05 and abs(free_theta - theta) > 1e-3  # friction matters at this drive
+
+
+def test_below_the_breakaway_the_model_and_the_plant_keep_the_needle_still():
+    # A drive above the sliding friction but below the breakaway: a resting needle stays put,
+    # and the model asked for the least motion (friction_scale = breakaway_ratio) says so.
+    center0 = np.array([2.0, -1.0])
+    v_per_A, w_per_A = motion_matrix(RIG, center0 * 1e-3, 0.5)
+    v_slide = RIG.friction_force_N / RIG.drag_translation_N_s_per_m
+    w_slide = RIG.friction_torque_N_m / RIG.drag_rotation_N_m_s_per_rad
+    currents = TipController(RIG).allocate(center0, 0.5, 1.2 * v_slide, 1.2 * w_slide)
+    assert abs(v_per_A @ currents) < RIG.breakaway_ratio * v_slide and abs(w_per_A @ currents) < RIG.breakaway_ratio * w_slide
+    state = _plant_with_rig_friction(RIG.breakaway_ratio).step(currents, 0.5)
+    np.testing.assert_allclose(state.centre_m * 1e3, center0, atol=1e-12)
+    center, theta = predict_pose(RIG, center0, 0.5, currents, 0.5, friction_scale=RIG.breakaway_ratio)
+    np.testing.assert_allclose(center, center0, atol=1e-12)
+    assert theta == 0.5
+    moving, _ = predict_pose(RIG, center0, 0.5, currents, 0.5)
+    assert np.linalg.norm(moving - center0) > 0  # a needle already sliding keeps going
 
 
 def _closed_loop(path, plant_config, *, seconds, noise_mm=0.0, offset_mm=(0.0, 0.0), rate=30.0, seed=0):

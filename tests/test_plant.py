@@ -389,3 +389,15 @@ def test_refusals():
         plant.step(np.ones(3), 0.1)
     with pytest.raises(InputError, match="dt_s must be a positive"):
         plant.step(np.ones(4), 0.0)
+
+
+def test_the_ideal_plant_of_a_rig_has_the_rigs_friction_and_without_one_none():
+    rig = Rig()
+    config = PlantConfig.ideal(rig)
+    assert config.friction and config.kinetic_friction_N == rig.friction_force_N
+    assert config.static_friction_N == pytest.approx(rig.breakaway_ratio * rig.friction_force_N)
+    assert config.kinetic_friction_torque_N_m == rig.friction_torque_N_m
+    assert config.static_friction_torque_N_m == pytest.approx(rig.breakaway_ratio * rig.friction_torque_N_m)
+    assert not PlantConfig.ideal().friction
+    frictionless = Rig(friction_force_N=0.0, friction_torque_N_m=0.0)
+    assert PlantConfig.ideal(frictionless) == PlantConfig.ideal()

@@ -125,6 +125,8 @@ def test_wrong_kind_and_version_are_refused(tmp_path):
         ("needle_length_mm", "long", "'needle_length_mm' is not numeric"),
         ("magnet_column_length_mm", 30.0, "longer than the needle"),
         ("coil_positions_mm", [[70, 0]], "at least 2 coils"),
+        ("friction_force_N", -1e-5, "'friction_force_N' must be a non-negative number"),
+        ("breakaway_ratio", 0.5, "'breakaway_ratio' .* must be at least 1"),
     ],
 )
 def test_bad_values_are_refused(tmp_path, key, value, message):
@@ -144,6 +146,16 @@ def test_missing_key_is_refused(tmp_path):
     path = write_yaml(tmp_path / "r.yaml", "rig", 1, body)
     with pytest.raises(FormatError, match="missing key.*current_limit_A"):
         load_rig(path)
+
+
+def test_a_rig_file_without_friction_reads_as_frictionless(tmp_path):
+    # Rig files written before friction was modelled stay valid; their model is the frictionless one.
+    body = _body()
+    for key in ("friction_force_N", "friction_torque_N_m", "breakaway_ratio"):
+        del body[key]
+    rig = load_rig(write_yaml(tmp_path / "r.yaml", "rig", 1, body))
+    assert rig.friction_force_N == 0.0 and rig.friction_torque_N_m == 0.0 and rig.breakaway_ratio == 1.0
+    assert rig == replace(Rig(), friction_force_N=0.0, friction_torque_N_m=0.0, breakaway_ratio=1.0)
 
 
 def test_unknown_shipped_name_and_missing_file():

@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from magsuture.control.controller import TipController
+from magsuture.control.controller import ControllerConfig, TipController
 from magsuture.errors import DeviceError
 from magsuture.formats.path import SuturePath
 from magsuture.formats.servo_log import read_servo_log
@@ -29,16 +29,18 @@ from magsuture.sim.plant import PlantConfig
 RIG = Rig()
 FAST = replace(PlantConfig.ideal(), substep_s=1 / 60)
 PATH = SuturePath(np.array([[-4.0, -1.0], [3.0, -1.0], [3.0, 2.0]]), 1.0)
+# The controller `msx servo` runs: integral action and the rig's friction fed forward.
+MSX_CONTROL = ControllerConfig(integral_gain_per_s2=1.0, friction_compensation=1.0)
 
 
-def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None, loop=None, plant=FAST, polarity=None, **driver_kw):
+def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None, loop=None, plant=FAST, polarity=None, controller=None, **driver_kw):
     camera, sim_driver, plant_obj = simulated_rig(path, RIG, plant_config=plant, rng=np.random.default_rng(0))
     driver = sim_driver
     if driver_cls is not SimDriver:
         driver = driver_cls(**driver_kw)
         camera.driver = driver
     result = run_servo(
-        path, RIG, source=camera, sensor=sensor or GroundTruthSensor(), controller=TipController(RIG), driver=driver,
+        path, RIG, source=camera, sensor=sensor or GroundTruthSensor(), controller=controller or TipController(RIG), driver=driver,
         log_path=tmp_path / "servo.h5", safety=safety, loop=loop or LoopConfig(settle_s=0.5), polarity=polarity,
     )
     return result, read_servo_log(tmp_path / "servo.h5"), driver, plant_obj
@@ -101,8 +103,10 @@ def test_stale_localization_zeroes(tmp_path):
 @pytest.mark.parametrize("speed_mm_s, stop_after_s, why", [(1.0, 0.5, "travelled 0.5"), (0.1, 2.0, "for 2.0")])
 def test_a_blind_needle_stops_after_the_coast_distance_or_the_timeout_whichever_first(tmp_path, speed_mm_s, stop_after_s, why):
     # At 1 mm/s the coasted tip has gone 0.5 mm after 0.5 s; at 0.1 mm/s the 2 s timeout comes first.
+    # The prediction has the rig's friction, and so has the controller's feedforward: the model moves the needle as asked.
     path = SuturePath(PATH.waypoints_mm, speed_mm_s)
-    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), path=path, safety=SafetyConfig(stale_timeout_s=2.0, max_coast_mm=0.5))
+    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), path=path, safety=SafetyConfig(stale_timeout_s=2.0, max_coast_mm=0.5),
+                                  controller=TipController(RIG, MSX_CONTROL), plant=replace(PlantConfig.ideal(RIG), substep_s=1 / 60))
     assert result.code == Status.STALE_LOCALIZATION and why in result.reason
     lost = log.events["t_s"][log.events["code"] == int(Status.LOCALIZATION_LOST)][0]
     assert result.t_s - lost == pytest.approx(stop_after_s, abs=0.05)
@@ -221,14 +225,34 @@ def test_the_path_starts_once_the_needle_is_steady_near_the_start_and_the_search
     np.testing.assert_allclose(log.log["tip_ref_mm"][log.log["t_s"] < acquired[0]], np.tile(PATH.waypoints_mm[0], (int(np.sum(log.log["t_s"] < acquired[0])), 1)))
 
 
-def test_a_localization_that_does_not_move_with_the_currents_stops_the_loop(tmp_path):
-    # Acquisition off (the first localization is trusted wherever it is): the polarity monitor catches it.
+@pytest.mark.parametrize("polarity", [PolarityConfig(), PolarityConfig(static_threshold=None)], ids=["", "window-only"])
+def test_a_localization_that_does_not_move_with_the_currents_stops_the_loop(tmp_path, polarity):
+    # Acquisition off (the first localization is trusted wherever it is): the 2 s window of the
+    # stillness check catches it, with or without the polarity monitor's per-tick evidence.
     safety = SafetyConfig(max_tracking_error_mm=40.0, acquire_frames=0)
-    result, log, driver, _ = _run(tmp_path, sensor=_StaticLookAlike(), safety=safety, plant=PlantConfig())
+    result, log, driver, _ = _run(tmp_path, sensor=_StaticLookAlike(), safety=safety, plant=PlantConfig(), polarity=polarity,
+                                  controller=TipController(RIG, MSX_CONTROL))
     assert result.code == Status.LOCALIZATION_UNRESPONSIVE and "does not move with the currents" in result.reason
-    assert 0.5 < result.t_s < 4.0
+    assert result.t_s == pytest.approx(safety.still_window_s, abs=1.5 / 30)
+    assert "moved 0.00 mm" in result.reason
     _assert_zeroed_last(log, Status.LOCALIZATION_UNRESPONSIVE)
     np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
+def _stronger_friction(factor):
+    base = PlantConfig()
+    return replace(base, **{name: factor * getattr(base, name) for name in (
+        "kinetic_friction_N", "static_friction_N", "kinetic_friction_torque_N_m", "static_friction_torque_N_m")})
+
+
+@pytest.mark.parametrize("factor", [0.6, 1.4])
+def test_a_needle_with_other_friction_than_calibrated_is_not_taken_for_a_look_alike(tmp_path, factor):
+    # Stick and slip at the paper's 0.2 mm/s, with the plant's friction 40 % off the rig's value either way.
+    path = SuturePath(np.array([[-4.0, -1.0], [-1.0, -1.0], [-1.0, 0.0]]), 0.2)
+    result, log, _, _ = _run(tmp_path, path=path, plant=_stronger_friction(factor), controller=TipController(RIG, MSX_CONTROL),
+                             loop=LoopConfig(settle_s=0.5, max_seconds=12.0))
+    assert result.code == Status.TIME_LIMIT, result.reason
+    assert result.tip_rms_true_mm < 0.3
 
 
 class _FlipsEveryOtherFrame(GroundTruthSensor):
@@ -397,7 +421,7 @@ def test_a_killed_run_leaves_a_readable_log(tmp_path):
     script = textwrap.dedent(f"""
         from dataclasses import replace
         import numpy as np
-        from magsuture.control.controller import TipController
+        from magsuture.control.controller import ControllerConfig, TipController
         from magsuture.formats.path import SuturePath
         from magsuture.rig import Rig
         from magsuture.servo.loop import LoopConfig, run_servo

@@ -44,7 +44,8 @@ def test_a_needle_that_does_not_move_gives_no_evidence():
 
 def test_one_tick_is_capped():
     monitor = PolarityMonitor(RIG, PolarityConfig(max_tick_evidence=0.5))
-    currents = _currents_for(v_mm_s=20.0, w_deg_s=200.0)
+    # 2.5 mm and 25 deg in the tick: far beyond the cap, and within the model's near-linear range.
+    currents = _currents_for(v_mm_s=5.0, w_deg_s=50.0)
     center, theta = predict_pose(RIG, C0, TH0, currents, 0.5)
     assert monitor.tick_evidence((C0, TH0), currents, 0.5, (2 * C0 - center, 2 * TH0 - theta)) == -0.5
 

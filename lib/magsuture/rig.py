@@ -26,9 +26,12 @@ File layout (kind ``rig``, version 1)::
     slew_limit_A_per_s: 10.0
     dish_diameter_mm: 85.0
     workspace_margin_mm: 2.0
+    friction_force_N: 6.7e-05     # optional (default 0, frictionless): sliding friction
+    friction_torque_N_m: 3.93625e-07
+    breakaway_ratio: 1.5          # static over sliding friction
 
-Every key is required except ``name``; unknown keys are refused (a typo must not
-silently fall back to a default). ``load_rig("default")`` reads the rig shipped
+Every key is required except ``name`` and the three friction keys; unknown keys
+are refused (a typo must not silently fall back to a default). ``load_rig("default")`` reads the rig shipped
 in ``magsuture/data/rigs/default.yaml``.
 """
 
@@ -76,8 +79,18 @@ _SCALAR_KEYS: dict[str, tuple[str, float]] = {
     "dish_diameter_mm": ("dish_diameter_m", _MM_PER_M),
     "workspace_margin_mm": ("workspace_margin_m", _MM_PER_M),
 }
-_ALLOWED_KEYS = ("name", *_VECTOR_KEYS, *_SCALAR_KEYS)
+# Optional: a rig file written before friction was modelled reads as frictionless.
+_OPTIONAL_SCALAR_KEYS: dict[str, tuple[str, float, float]] = {
+    "friction_force_N": ("friction_force_N", 1.0, 0.0),
+    "friction_torque_N_m": ("friction_torque_N_m", 1.0, 0.0),
+    "breakaway_ratio": ("breakaway_ratio", 1.0, 1.0),
+}
+_ALLOWED_KEYS = ("name", *_VECTOR_KEYS, *_SCALAR_KEYS, *_OPTIONAL_SCALAR_KEYS)
 _REQUIRED_KEYS = (*_VECTOR_KEYS, *_SCALAR_KEYS)
+# Friction of the default rig: the simulated plant's sliding level (magsuture.sim.plant), the
+# force that drives 1.5 mm/s through c_t; the torque is that force times a quarter needle.
+_DEFAULT_FRICTION_N = 6.7e-5
+_DEFAULT_FRICTION_TORQUE_N_M = 3.93625e-7
 
 
 def _default_positions() -> np.ndarray:
@@ -153,6 +166,16 @@ class Rig:
         Inner diameter of the Petri dish.
     workspace_margin_m : float
         How far inside the rim the whole needle must stay in normal operation.
+    friction_force_N : float
+        Sliding (Coulomb) friction on the needle's axial motion: the model moves the
+        needle by ``(|h.F| - friction) / c_t`` against it, and not at all below it
+        (:func:`magsuture.control.controller.predict_pose`). 0: frictionless. A
+        constant to calibrate: the smallest force that keeps a needle sliding.
+    friction_torque_N_m : float
+        Sliding friction on the needle's rotation, likewise.
+    breakaway_ratio : float
+        Static over sliding friction (>= 1): a resting needle starts to move only
+        above ``breakaway_ratio`` times the sliding level.
     name : str
         A label for logs and files.
     """
@@ -173,6 +196,9 @@ class Rig:
     slew_limit_A_per_s: float = 10.0
     dish_diameter_m: float = DISH_DIAMETER_MM / _MM_PER_M
     workspace_margin_m: float = 0.002
+    friction_force_N: float = _DEFAULT_FRICTION_N
+    friction_torque_N_m: float = _DEFAULT_FRICTION_TORQUE_N_M
+    breakaway_ratio: float = 1.5
     name: str = "default"
 
     def __post_init__(self) -> None:
@@ -204,11 +230,13 @@ class Rig:
                 continue
             value = float(getattr(self, f.name))
             object.__setattr__(self, f.name, value)
-            positive = f.name != "workspace_margin_m"
+            positive = f.name not in ("workspace_margin_m", "friction_force_N", "friction_torque_N_m")
             if not math.isfinite(value) or value < 0 or (positive and value == 0):
                 need = "a positive number" if positive else "a non-negative number"
                 raise InputError(f"rig: '{f.name}' must be {need}; got {value}")
         object.__setattr__(self, "name", str(self.name))
+        if self.breakaway_ratio < 1.0:
+            raise InputError(f"rig: 'breakaway_ratio' (static over sliding friction) must be at least 1; got {self.breakaway_ratio}")
         if self.magnet_column_length_m > self.needle_length_m:
             raise InputError(
                 f"rig: magnet column ({self.magnet_column_length_m * 1e3:.2f} mm) is longer than the needle "
@@ -254,6 +282,8 @@ class Rig:
                 body[key] = [body[key][i : i + 2] for i in range(0, len(body[key]), 2)]
         for key, (attr, scale) in _SCALAR_KEYS.items():
             body[key] = _to_file_unit(getattr(self, attr), scale)
+        for key, (attr, scale, _) in _OPTIONAL_SCALAR_KEYS.items():
+            body[key] = _to_file_unit(getattr(self, attr), scale)
         return body
 
     @classmethod
@@ -270,6 +300,8 @@ class Rig:
         )
         for key, (attr, scale) in _SCALAR_KEYS.items():
             kwargs[attr] = float(as_float_array(source, key, body[key], ())) / scale
+        for key, (attr, scale, absent) in _OPTIONAL_SCALAR_KEYS.items():
+            kwargs[attr] = float(as_float_array(source, key, body[key], ())) / scale if key in body else absent
         if "name" in body:
             kwargs["name"] = str(body["name"])
         try:

@@ -47,6 +47,7 @@ them); the physics (:mod:`magsuture.physics`) is evaluated in SI.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -82,6 +83,13 @@ class ControllerConfig:
     integral_gain_per_s2 : float
         ``k_i`` of the integral term against friction's steady lag, 1/s^2
         (0: the paper's proportional-plus-feedforward law).
+    friction_compensation : float
+        Fraction of the rig's sliding friction added to the asked body velocities
+        (Coulomb feedforward: ``v + c f / c_t sat(v / ramp)``, likewise ``w``), so that
+        the dipole model's currents move a sliding needle as asked; 0: none (the paper).
+    friction_ramp_mm_s : float
+        Axial speed (tip speed for the turn) over which the feedforward grows to its full
+        value: a smooth sign, so that noise about a zero command does not chatter the currents.
     damping : float
         Largest damping ``lambda`` of the pseudo-inverse, (m/s)/A of tip speed.
     damping_threshold : float
@@ -97,6 +105,8 @@ class ControllerConfig:
     tip_speed_limit_mm_s: float = 6.0
     reverse: str = "allow"
     integral_gain_per_s2: float = 0.0
+    friction_compensation: float = 0.0
+    friction_ramp_mm_s: float = 0.2
     damping: float = 2.0e-5
     damping_threshold: float = 5.0e-5
     current_limit_A: float | None = None
@@ -115,6 +125,10 @@ class ControllerConfig:
                 raise ConfigError(f"controller: {name} must be positive or None; got {value}")
         if not (np.isfinite(self.integral_gain_per_s2) and self.integral_gain_per_s2 >= 0):
             raise ConfigError(f"controller: integral_gain_per_s2 must be >= 0; got {self.integral_gain_per_s2}")
+        if not (np.isfinite(self.friction_compensation) and self.friction_compensation >= 0):
+            raise ConfigError(f"controller: friction_compensation must be >= 0; got {self.friction_compensation}")
+        if not (np.isfinite(self.friction_ramp_mm_s) and self.friction_ramp_mm_s > 0):
+            raise ConfigError(f"controller: friction_ramp_mm_s must be positive; got {self.friction_ramp_mm_s}")
         if self.damping < 0 or self.damping_threshold < 0:
             raise ConfigError("controller: damping and damping_threshold must be non-negative")
 
@@ -136,7 +150,7 @@ class ControlOutput:
     tip_velocity_mm_s : numpy.ndarray, shape (2,)
         Commanded tip velocity ``u`` after both caps.
     v_m_s, w_rad_s : float
-        Body velocities asked of the allocation (before current scaling).
+        Body velocities asked of the allocation (with the friction feedforward, before current scaling).
     feedback_saturated, speed_capped, reversing : bool
         Whether ``|k e|`` hit its limit, ``|u|`` hit the speed cap, and the
         ``"turn"`` policy replaced a backwards push by a turn.
@@ -173,11 +187,18 @@ def saturate(vector: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
     return vector, False
 
 
-def predict_pose(rig: Rig, center_mm: np.ndarray, theta: float, currents_A: np.ndarray, dt_s: float) -> tuple[np.ndarray, float]:
+def predict_pose(
+    rig: Rig, center_mm: np.ndarray, theta: float, currents_A: np.ndarray, dt_s: float, *, friction_scale: float = 1.0
+) -> tuple[np.ndarray, float]:
     """Where the dipole model says currents ``currents_A`` take the needle in ``dt_s`` (midpoint rule).
 
-    Used to coast through frames without a localization and to judge whether
-    a new measurement jumped implausibly.
+    Used to coast through frames without a localization, to judge whether a new
+    measurement jumped implausibly, and to tell a needle from a still look-alike.
+    The rig's Coulomb friction is a deadzone on the drive: the axial speed is
+    ``sign(v) max(|v| - f / c_t, 0)`` with ``v = h.F / c_t`` and ``f`` the friction
+    force, the angular speed likewise with the friction torque. Without it the
+    model runs ahead of a needle held by stiction (a slow command that only the
+    integral action lifts past the breakaway moves the needle not at all).
 
     Parameters
     ----------
@@ -187,6 +208,9 @@ def predict_pose(rig: Rig, center_mm: np.ndarray, theta: float, currents_A: np.n
         Heading, radians.
     currents_A : array_like, shape (K,)
     dt_s : float
+    friction_scale : float
+        Multiplies the rig's sliding friction: 1 the best estimate of a moving needle,
+        ``rig.breakaway_ratio`` the least motion a resting one certainly makes, 0 none.
 
     Returns
     -------
@@ -195,10 +219,14 @@ def predict_pose(rig: Rig, center_mm: np.ndarray, theta: float, currents_A: np.n
     """
     r = np.asarray(center_mm, dtype=float) * _MM
     i = np.asarray(currents_A, dtype=float)
+    v_stick = friction_scale * rig.friction_force_N / rig.drag_translation_N_s_per_m
+    w_stick = friction_scale * rig.friction_torque_N_m / rig.drag_rotation_N_m_s_per_rad
 
     def rates(r_m: np.ndarray, th: float) -> tuple[np.ndarray, float]:
         v, w = motion_matrix(rig, r_m, th) @ i
-        return heading_vector(th) * v, float(w)
+        v = math.copysign(max(abs(float(v)) - v_stick, 0.0), v)
+        w = math.copysign(max(abs(float(w)) - w_stick, 0.0), w)
+        return heading_vector(th) * v, w
 
     dr1, dth1 = rates(r, theta)
     dr2, dth2 = rates(r + 0.5 * dt_s * dr1, theta + 0.5 * dt_s * dth1)
@@ -261,6 +289,19 @@ class TipController:
             return 0.0, side * speed / (self.rig.needle_length_m / 2.0), True
         return float(v), float(w), False
 
+    def compensate_friction(self, v_m_s: float, w_rad_s: float) -> tuple[float, float]:
+        """Body velocities to ask of the frictionless allocation so that a sliding needle moves at ``(v, w)``."""
+        c = self.config.friction_compensation
+        if c <= 0:
+            return v_m_s, w_rad_s
+        rig, half = self.rig, self.rig.needle_length_m / 2.0
+        ramp_v = self.config.friction_ramp_mm_s * _MM
+        v_f = c * rig.friction_force_N / rig.drag_translation_N_s_per_m
+        w_f = c * rig.friction_torque_N_m / rig.drag_rotation_N_m_s_per_rad
+        v = v_m_s + v_f * float(np.clip(v_m_s / ramp_v, -1.0, 1.0))
+        w = w_rad_s + w_f * float(np.clip(w_rad_s * half / ramp_v, -1.0, 1.0))
+        return v, w
+
     def max_tip_speed_mm_s(self, center_mm: np.ndarray, theta: float, direction: np.ndarray) -> float:
         """Fastest tip speed along ``direction`` the allocation reaches within ``I_max`` at a pose, mm/s.
 
@@ -299,6 +340,7 @@ class TipController:
         feedback, fb_sat = saturate(cfg.gain_per_s * error + ki * self._integral, cfg.feedback_limit_mm_s)
         u, capped = saturate(feedback + np.asarray(reference.velocity_mm_s, dtype=float), cfg.tip_speed_limit_mm_s)
         v, w, reversing = self.body_velocity(theta, u)
+        v, w = self.compensate_friction(v, w)
         raw = self.allocate(center_mm, theta, v, w)
         scaled = scale_to_limit(raw, self.current_limit_A)
         peak = float(np.max(np.abs(raw)))

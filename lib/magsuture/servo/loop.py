@@ -59,6 +59,7 @@ from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
 from magsuture.servo.sensors import contain_in_needle, is_partial_view, missing
+from magsuture.servo.stillness import StillnessCheck
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
 
@@ -246,6 +247,9 @@ def run_servo(
     guard = driver if isinstance(driver, GuardedDriver) else GuardedDriver(driver, safety.driver_timeout_s, inline=inline)
     supervisor = SafetySupervisor(rig, safety)
     monitor = PolarityMonitor(rig, polarity)
+    stillness = (StillnessCheck(rig, safety.still_window_s, safety.still_min_predicted_mm, safety.still_max_fraction,
+                                 safety.still_friction_margin)
+                 if safety.still_window_s is not None else None)
     reference = Reference(path)
     half_mm = rig.needle_length_m * 1e3 / 2.0
     acquisition = StartAcquisition(safety, *start_pose(path, 2.0 * half_mm)) if int(safety.acquire_frames) > 0 else None
@@ -383,7 +387,10 @@ def run_servo(
                 # Only between two trusted ticks: a coasted pose is the model's own guess.
                 c0, th0, i0, tp = trusted_before
                 evidence = monitor.update((c0, th0), i0, t - tp, (verdict.center_mm, float(verdict.theta)))
-                if evidence.unresponsive:
+                still_stop = stillness.update(t, trusted_before, (verdict.center_mm, float(verdict.theta))) if stillness else None
+                if still_stop is not None:
+                    verdict = replace(verdict, stop=still_stop)
+                elif evidence.unresponsive:
                     verdict = replace(verdict, stop=Stop(
                         Status.LOCALIZATION_UNRESPONSIVE,
                         f"the localized pose does not move with the currents (evidence {evidence.static_total:.0f} >= "
@@ -392,9 +399,13 @@ def run_servo(
                     verdict = verdict.turned()
                     # The old integral was built on the wrong end; keep the slew state (no current step).
                     controller.reset(controller.last_currents_A)
+                    if stillness:
+                        stillness.update(t, None, (verdict.center_mm, float(verdict.theta)))
                     event(Status.POLARITY_REVERSED,
                           f"tip and tail swapped: the needle moved against the currents' prediction "
                           f"(evidence {-polarity.threshold:g} reached); heading turned by 180 deg", t)
+            elif verdict is not None and verdict.trusted and verdict.stop is None and stillness:
+                stillness.update(t, None, (verdict.center_mm, float(verdict.theta)))  # a window starts here
             ref = reference(0.0 if t_path0 is None else t - t_path0)
             last["ref"] = ref.position_mm
             true_center = getattr(frame, "true_center_mm", None)

@@ -161,6 +161,17 @@ class SafetyConfig:
         the latter only for ``max_coast_mm`` of predicted travel along the axis since a
         view that fixed it (then the frame counts as no localization). None: a partial
         view is taken as it is.
+    still_window_s : float or None
+        Window of consecutive trusted ticks over which the localized needle must move
+        at least ``still_max_fraction`` of what the currents certainly move a needle
+        (the model's prediction with the rig's breakaway friction), once that is
+        ``still_min_predicted_mm`` or more; else the localizer follows something that
+        is not the needle, and the loop stops (:mod:`magsuture.servo.stillness`).
+        None: no such check.
+    still_min_predicted_mm, still_max_fraction : float
+    still_friction_margin : float
+        How much stronger than the rig says the friction may be: the least motion is
+        predicted with ``breakaway_ratio`` times this times the rig's sliding friction.
     """
 
     stale_timeout_s: float = 2.0
@@ -186,6 +197,10 @@ class SafetyConfig:
     reseed_frames: int = 5
     reseed_max_mm: float = 5.0
     reseed_max_deg: float = 25.0
+    still_window_s: float | None = 2.0
+    still_min_predicted_mm: float = 1.0
+    still_max_fraction: float = 0.3
+    still_friction_margin: float = 1.5
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -194,8 +209,9 @@ class SafetyConfig:
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"safety: {name} must be a non-negative number; got {value}")
         positive = ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s",
-                    "acquire_timeout_s", "acquire_radius_mm", "acquire_max_deg", "acquire_still_mm", "acquire_still_deg")
-        optional = tuple(n for n in ("search_radius_mm", "max_coast_mm") if getattr(self, n) is not None)
+                    "acquire_timeout_s", "acquire_radius_mm", "acquire_max_deg", "acquire_still_mm", "acquire_still_deg",
+                    "still_min_predicted_mm", "still_max_fraction", "still_friction_margin")
+        optional = tuple(n for n in ("search_radius_mm", "max_coast_mm", "still_window_s") if getattr(self, n) is not None)
         for name in positive + optional:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"safety: {name} must be positive; got {getattr(self, name)}")

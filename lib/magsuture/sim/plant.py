@@ -163,10 +163,22 @@ class PlantConfig:
             raise InputError("plant: static friction must be at least the kinetic friction")
 
     @classmethod
-    def ideal(cls) -> "PlantConfig":
-        """The controller's own model: dipoles, point magnet, exact parameters, no friction or noise."""
+    def ideal(cls, rig: Rig | None = None) -> "PlantConfig":
+        """The controller's own model: dipoles, point magnet, exact parameters, no noise.
+
+        With ``rig``, the rig's own friction (its sliding level, and the breakaway at
+        ``breakaway_ratio`` times it); without, or for a frictionless rig, none.
+        """
+        if rig is None or (rig.friction_force_N == 0 and rig.friction_torque_N_m == 0):
+            return cls(
+                field_model="dipole", magnet_samples=1, mismatch_scale=0.0, friction=False,
+                nonholonomic=True, limit_currents=False,
+            )
+        ratio = rig.breakaway_ratio
         return cls(
-            field_model="dipole", magnet_samples=1, mismatch_scale=0.0, friction=False,
+            field_model="dipole", magnet_samples=1, mismatch_scale=0.0, friction=True,
+            kinetic_friction_N=rig.friction_force_N, static_friction_N=ratio * rig.friction_force_N,
+            kinetic_friction_torque_N_m=rig.friction_torque_N_m, static_friction_torque_N_m=ratio * rig.friction_torque_N_m,
             nonholonomic=True, limit_currents=False,
         )
 

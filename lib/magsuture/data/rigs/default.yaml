@@ -28,3 +28,9 @@ current_limit_A: 10.0
 slew_limit_A_per_s: 10.0
 dish_diameter_mm: 85.0
 workspace_margin_mm: 2.0
+# Sliding friction of the needle on the dish floor, and static over sliding: the
+# simulated plant's (magsuture.sim.plant). On a rig, calibrate them: the smallest
+# force (torque) that keeps a needle moving, and the ratio of the one that starts it.
+friction_force_N: 6.7e-05
+friction_torque_N_m: 3.93625e-07
+breakaway_ratio: 1.5
