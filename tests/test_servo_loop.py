@@ -157,8 +157,11 @@ def test_a_swapped_localizer_is_caught_by_the_needles_response_to_the_currents(t
     late = log.log["t_s"][:-1] > 3.0
     err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
     assert np.sqrt(np.mean(err[late] ** 2)) < 0.3
-    # From then on every measurement is turned back to continue the (right) track.
-    assert np.all(log.log["status"][:-1][late] == int(Status.FLIPPED))
+    # From then on the track is reversed: every frame is turned before it is judged (none counts as flipped),
+    # and the log holds the track's tip, the true one within the sensor's noise.
+    assert np.all(np.isin(log.log["status"][:-1][late], [int(Status.OK), int(Status.SATURATED)]))
+    loc = np.linalg.norm(log.log["tip_measured_mm"] - log.log["tip_true_mm"], axis=1)[:-1][late]
+    assert np.sqrt(np.mean(loc**2)) < 0.5
 
 
 def test_a_correct_localizer_is_never_reversed(tmp_path):
@@ -173,6 +176,9 @@ def test_the_start_prior_names_the_end_at_the_paths_start_the_tip(tmp_path):
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.05
     codes = log.events["code"].tolist()
     assert codes.count(int(Status.POLARITY_REVERSED)) == 1
+    assert int(Status.FLIPPED) not in log.log["status"].tolist()
+    rows = log.log["status"][:-1] != int(Status.ACQUIRING)
+    np.testing.assert_allclose(log.log["tip_measured_mm"][:-1][rows], log.log["tip_true_mm"][:-1][rows], atol=1e-9)
     # At the first trusted pose: the tick that acquired the needle.
     acquired = log.events["t_s"][codes.index(int(Status.NEEDLE_ACQUIRED))]
     assert log.events["t_s"][codes.index(int(Status.POLARITY_REVERSED))] == acquired > 0.0

@@ -212,8 +212,9 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         tip_source=source,
         currents_A=logd["currents_cmd_A"].astype(float),
         current_limit_A=limit,
+        # The loop's timing covers every tick it ran, the acquisition's included (it localizes the same way).
         loop_ms=_loop_ms(servo),
-        deadline_missed=logd["deadline_missed"].astype(bool),
+        deadline_missed=servo.log["deadline_missed"].astype(bool),
         n_events=len(servo.events.get("t_s", [])),
         dish_radius_mm=float(_rig(servo.attrs).get("dish_diameter_mm", 85.0)) / 2.0,
         stop=stop,
@@ -314,7 +315,8 @@ def control_notes(runs: Sequence[ServoSeries], config: ControlConfig, limits: Se
         "(NaN: never settled); environment rows give the slowest run's.",
         f"Saturated: a tick where some coil's commanded |I| >= {config.saturation_fraction:g} I_max; currents are the "
         "commanded ones.",
-        "Loop time: the 'total' stage latency of each tick (the sum of the stages when there is no total).",
+        "Loop time: the 'total' stage latency of each tick (the sum of the stages when there is no total); it and the "
+        "missed deadlines cover every tick the loop ran, the acquisition's included (ticks counts the path's only).",
     ]
     measured = [r.name for r in runs if r.tip_source == "measured"]
     if measured:

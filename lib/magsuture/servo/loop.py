@@ -318,6 +318,9 @@ def run_servo(
         last_progress_ticks = 0
         end_t = reference.duration_s + loop.settle_s
         t_path0: float | None = None if acquisition is not None else 0.0
+        # The localizer names the track's tail its tip (the start prior or the polarity monitor said so):
+        # its frames are turned before anything else looks at them.
+        track_reversed = False
         along_blind_mm = 0.0  # predicted travel along the axis since a view that fixed the needle's place on it
         while stop is None:
             t = clock.now(k)
@@ -345,6 +348,8 @@ def run_servo(
                 expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
                                      min(90.0, 2.0 * safety.max_jump_deg))
             measurement = measure(frame, t, expect)
+            if track_reversed:
+                measurement = measurement.reversed()
             slack = safety.partial_view_slack_mm
             if slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack):
                 if t_path0 is None:
@@ -380,7 +385,9 @@ def run_servo(
                 event(code, why, t)
             if verdict is not None and pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
                 if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
-                    verdict = verdict.turned(status=Status.FLIPPED)
+                    verdict = verdict.turned()
+                    measurement = measurement.reversed()
+                    track_reversed = not track_reversed
                     event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
                           "heading turned by 180 deg (the path starts at the tip)", t)
             if verdict is not None and trusted_before is not None and verdict.stop is None and verdict.trusted:
@@ -397,6 +404,8 @@ def run_servo(
                         f"{polarity.static_threshold:g}): the localizer follows something that is not the needle"))
                 elif evidence.reverse:
                     verdict = verdict.turned()
+                    measurement = measurement.reversed()
+                    track_reversed = not track_reversed
                     # The old integral was built on the wrong end; keep the slew state (no current step).
                     controller.reset(controller.last_currents_A)
                     if stillness:
@@ -413,10 +422,12 @@ def run_servo(
                 th_true = float(frame.true_theta)
                 last["true_tip"] = np.asarray(true_center) + half_mm * np.array([math.cos(th_true), math.sin(th_true)])
                 last["theta_true"] = th_true
-            if measurement.ok:
-                last["meas_center"] = np.asarray(measurement.center_mm, dtype=float)
-                last["meas_tip"] = measurement.tip_mm(2 * half_mm)
-                last["theta_meas"] = float(measurement.theta)
+            # Logged in the track's polarity: a frame that named the other end the tip is logged turned.
+            shown = measurement.reversed() if verdict is not None and verdict.status == Status.FLIPPED else measurement
+            if shown.ok:
+                last["meas_center"] = np.asarray(shown.center_mm, dtype=float)
+                last["meas_tip"] = shown.tip_mm(2 * half_mm)
+                last["theta_meas"] = float(shown.theta)
             else:
                 last["meas_center"], last["meas_tip"], last["theta_meas"] = nan2, nan2, np.nan
             t2 = time.perf_counter()

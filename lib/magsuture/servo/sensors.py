@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -57,6 +57,14 @@ class Measurement:
     def tip_mm(self, needle_length_mm: float = NEEDLE_LENGTH_MM) -> np.ndarray:
         """``center + (l/2) h`` (NaN when not ok)."""
         return self.center_mm + 0.5 * needle_length_mm * np.array([math.cos(self.theta), math.sin(self.theta)])
+
+    def reversed(self) -> "Measurement":
+        """The same needle with tip and tail swapped (heading + pi; the visible ends and the basis follow)."""
+        if not self.ok:
+            return self
+        visible = None if self.visible_mm is None else np.asarray(self.visible_mm)[::-1].copy()
+        basis = {"tip": "tail", "tail": "tip"}.get(self.basis, self.basis)
+        return replace(self, theta=float(wrap_angle(self.theta + math.pi)), visible_mm=visible, basis=basis)
 
 
 def missing(reason: str, latency_s: float = 0.0) -> Measurement:
