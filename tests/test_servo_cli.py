@@ -1,5 +1,7 @@
 """``msx plan-path`` and ``msx servo`` through the real entry point (exit codes and messages)."""
 
+import json
+
 import numpy as np
 import pytest
 import yaml
@@ -75,6 +77,18 @@ def test_servo_refusals(tmp_path, short_path, capsys):
     assert "frictoin" in capsys.readouterr().err
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer", "network", "--model", str(tmp_path / "nosuch")]) == 1
     assert "nosuch" in capsys.readouterr().err
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--friction-compensation", "-1"]) == 1
+    assert "friction_compensation must be >= 0; got -1.0" in capsys.readouterr().err
+
+
+def test_servo_logs_the_friction_feedforward_and_the_stillness_limits(tmp_path, short_path):
+    log = tmp_path / "servo.h5"
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal", "--seconds", "1",
+                          "--friction-compensation", "0.5"]) == 0
+    gains = json.loads(read_servo_log(log).attrs["gains"])
+    assert gains["controller"]["friction_compensation"] == 0.5
+    assert gains["safety"]["still_window_s"] == 2.0 and gains["safety"]["still_friction_margin"] == 1.5
+    assert "friction_force_N: 6.7e-05" in read_servo_log(log).attrs["rig_yaml"]
 
 
 def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):
