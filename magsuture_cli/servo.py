@@ -49,11 +49,14 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
               help="While tracking, look for the needle only this close to the pose the dipole model predicts, mm (0: the whole dish).")
 @click.option("--polarity-check/--no-polarity-check", default=True,
               help="Judge which end is the tip from the needle's response to the currents and reverse a swapped track; stop when the localized pose does not respond at all (the paper trusts the network).")
+@click.option("--tissue-occludes/--no-tissue-occludes", default=True,
+              help="A view placed from an end at the path's tissue band is a partial view (the band may hide the rest of the needle).")
 @click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, friction_compensation, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
-            max_coast_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, start_prior) -> None:
+            max_coast_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, tissue_occludes,
+            start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     The coils stay off until the needle is found, steady, at the path's start
@@ -67,6 +70,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     import numpy as np
 
     from magsuture.control.controller import ControllerConfig, TipController
+    from magsuture.control.planning import tissue_band_polygon
     from magsuture.errors import InputError, MsxError
     from magsuture.formats.path import read_path
     from magsuture.rig import load_rig
@@ -119,7 +123,8 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
                                                search_radius_mm=search_radius_mm if search_radius_mm > 0 else None),
                            polarity=PolarityConfig(enabled=polarity_check, start_prior=start_prior),
                            loop=LoopConfig(rate_hz=rate_hz, realtime=realtime or source != "sim", max_seconds=max_seconds),
-                           attrs=attrs, progress=progress)
+                           attrs=attrs, progress=progress,
+                           occluders_mm=[tissue_band_polygon(path.tissue)] if tissue_occludes and path.tissue is not None else None)
     finally:
         signal.signal(signal.SIGTERM, previous)
         if live:

@@ -1,5 +1,6 @@
 """The servo loop end to end in simulation: tracking, every safety stop, the log's last row."""
 
+import math
 import os
 import signal
 import subprocess
@@ -515,3 +516,41 @@ def test_a_short_partial_stretch_is_bridged_by_the_prediction(tmp_path):
     # Taken as they are (midpoints 7.9 mm short), the same views are jumps the supervisor rejects.
     result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 1.5), safety=SafetyConfig(partial_view_slack_mm=None))
     assert int(Status.REJECTED_JUMP) in log.log["status"].tolist()
+
+
+class _StopsAtTheTissue(GroundTruthSensor):
+    """Sees the needle up to the band's edge only, and takes that edge for the tip (as the network does in C)."""
+
+    EDGE_X = -2.5
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        u = np.array([math.cos(m.theta), math.sin(m.theta)])
+        half = RIG.needle_length_m * 500
+        tail, tip = m.center_mm - half * u, m.center_mm + half * u
+        if tip[0] <= self.EDGE_X:
+            return Measurement(m.center_mm, m.theta, True, "", 0.0, np.array([tail, tip]), "tip")
+        edge = tail + (self.EDGE_X - tail[0]) / u[0] * u
+        return Measurement(edge - half * u, m.theta, True, "centre placed from the tip", 0.0, np.array([tail, edge]), "tip")
+
+
+@pytest.mark.parametrize("occluded", [True, False], ids=["band known", "band unknown"])
+def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occluded):
+    # The tip starts 2 mm short of the band and the path takes it 4 mm in. Knowing the band, the loop treats
+    # the view as partial: carried by the model for 1 mm, then stopped as unseen, the true tip near the
+    # reference. Not knowing it, the loop holds the needle at the edge, pushes it on, and stops only when
+    # the stillness check sees a needle that does not move with the currents, the tip further off.
+    path = SuturePath(np.array([[-4.5, 0.0], [1.5, 0.0]]), 1.0)
+    camera, driver, _ = simulated_rig(path, RIG, plant_config=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), rng=np.random.default_rng(0))
+    result = run_servo(path, RIG, source=camera, sensor=_StopsAtTheTissue(), controller=TipController(RIG, MSX_CONTROL), driver=driver,
+                       log_path=tmp_path / "servo.h5", loop=LoopConfig(settle_s=0.5),
+                       occluders_mm=[np.array([[-2.5, -15.0], [2.5, -15.0], [2.5, 15.0], [-2.5, 15.0]])] if occluded else None)
+    log = read_servo_log(tmp_path / "servo.h5")
+    err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
+    if occluded:
+        assert result.code == Status.STALE_LOCALIZATION and "only part of the needle seen" in result.reason
+        assert err[-1] < 1.0
+    else:
+        assert result.code == Status.LOCALIZATION_UNRESPONSIVE
+        assert err[-1] > 1.0
+    _assert_zeroed_last(log, result.code)

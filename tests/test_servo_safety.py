@@ -1,6 +1,7 @@
 """The safety supervisor's verdicts, one check at a time."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import pytest
 from magsuture.errors import ConfigError
 from magsuture.rig import Rig
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status
-from magsuture.servo.sensors import Measurement, missing, contain_in_needle
+from magsuture.servo.sensors import Measurement, contain_in_needle, distrust_occluded_end, is_partial_view, missing
 
 RIG = Rig()
 
@@ -175,3 +176,41 @@ def test_rejected_measurements_that_scatter_never_re_seed():
     off = SafetySupervisor(RIG, SafetyConfig(reseed_frames=0, stale_timeout_s=10.0))
     off.assess(_m(0.0, 0.0, 0.3), 0.0, None)
     assert all(off.assess(_m(3.0, 0.0, 0.3), 0.033 * (k + 1), predicted).status == Status.REJECTED_JUMP for k in range(10))
+
+
+# -- a view that ends at the tissue --------------------------------------------------------------------
+
+BAND = np.array([[-2.5, -15.0], [2.5, -15.0], [2.5, 15.0], [-2.5, 15.0]])  # the running suture's band, x in [-2.5, 2.5]
+
+
+def _placed_from_tip(tip_x, seen_from_x, length=23.5):
+    """A needle along +x whose mask runs from ``seen_from_x`` to the band's edge, placed from that edge as its tip."""
+    edge = min(tip_x, -2.5)
+    visible = np.array([[seen_from_x, 0.0], [edge, 0.0]])
+    return Measurement(np.array([edge - length / 2, 0.0]), 0.0, True, "centre placed from the tip", 0.0, visible, "tip")
+
+
+def test_a_view_placed_from_an_end_at_the_tissue_becomes_a_partial_view():
+    m = _placed_from_tip(tip_x=0.5, seen_from_x=-20.0)
+    out = distrust_occluded_end(m, [BAND])
+    assert out.basis == "guess" and "ends at the tissue" in out.reason
+    np.testing.assert_allclose(out.center_mm, [(-20.0 - 2.5) / 2, 0.0])
+    assert is_partial_view(out)  # the loop now places it along the axis from its prior
+    # However little is hidden: 1 mm short of the needle is a partial view at the tissue (no slack there).
+    small = distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-25.0), [BAND])
+    assert small.basis == "guess" and is_partial_view(small, slack_mm=0.0) and not is_partial_view(small)
+
+
+@pytest.mark.parametrize("case", ["end away from the band", "placed from the free end", "seen whole", "no occluder"])
+def test_other_views_are_left_as_they_are(case):
+    m = _placed_from_tip(tip_x=-5.0, seen_from_x=-20.0)
+    occluders = [BAND]
+    if case == "end away from the band":
+        m = replace(m, visible_mm=np.array([[-20.0, 0.0], [-4.5, 0.0]]))  # 2 mm from the edge, beyond the 1.5 mm tolerance
+    elif case == "placed from the free end":
+        m = replace(_placed_from_tip(tip_x=0.5, seen_from_x=-20.0), basis="tail")
+    elif case == "seen whole":
+        m = _placed_from_tip(tip_x=0.5, seen_from_x=-26.0)  # all 23.5 mm seen: the end at the band is the tip
+    else:
+        occluders = []
+    assert distrust_occluded_end(m, occluders) is m

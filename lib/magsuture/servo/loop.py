@@ -58,7 +58,7 @@ from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
-from magsuture.servo.sensors import contain_in_needle, is_partial_view, missing
+from magsuture.servo.sensors import contain_in_needle, distrust_occluded_end, is_partial_view, missing
 from magsuture.servo.stillness import StillnessCheck
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
@@ -200,6 +200,7 @@ def run_servo(
     polarity: PolarityConfig | None = None,
     attrs: Mapping[str, Any] | None = None,
     progress: Callable[[dict], None] | None = None,
+    occluders_mm: list[np.ndarray] | None = None,
 ) -> ServoResult:
     """Run the closed loop until the path is done or something stops it; log every tick.
 
@@ -225,6 +226,9 @@ def run_servo(
         The check of tip/tail identity from the needle's response (default on).
     attrs : mapping
         Extra or overriding root attributes of the log (``environment``, ``rig_yaml`` from the file...).
+    occluders_mm : list of numpy.ndarray (P, 2) or None
+        Where the needle may be hidden, dish mm (the path's tissue band): a view placed
+        from an end that lies there is taken as a partial view.
     progress : callable or None
         Called about every ``progress_interval_s`` with a dict: ``t_s``, ``duration_s``,
         ``tip_error_mm``, ``tip_rms_mm``, ``rate_hz``, ``status``, ``ticks``.
@@ -254,6 +258,7 @@ def run_servo(
     half_mm = rig.needle_length_m * 1e3 / 2.0
     acquisition = StartAcquisition(safety, *start_pose(path, 2.0 * half_mm)) if int(safety.acquire_frames) > 0 else None
     measure = _measure_function(sensor)
+    occluders = [np.asarray(p, dtype=float) for p in occluders_mm or []]
     gains = {
         "controller": controller.config.to_dict(),
         "current_limit_A": controller.current_limit_A,
@@ -351,6 +356,11 @@ def run_servo(
             if track_reversed:
                 measurement = measurement.reversed()
             slack = safety.partial_view_slack_mm
+            if occluders and safety.occluder_tolerance_mm is not None and slack is not None:
+                demoted = distrust_occluded_end(measurement, occluders, 2.0 * half_mm, tolerance_mm=safety.occluder_tolerance_mm)
+                if demoted is not measurement:
+                    # Hidden at the tissue: however little is missing, the place along the axis is unknown.
+                    measurement, slack = demoted, 0.0
             if slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack):
                 if t_path0 is None:
                     # At the start the prior is where the needle physically lies (coils off).

@@ -161,6 +161,10 @@ class SafetyConfig:
         the latter only for ``max_coast_mm`` of predicted travel along the axis since a
         view that fixed it (then the frame counts as no localization). None: a partial
         view is taken as it is.
+    occluder_tolerance_mm : float or None
+        A partly seen needle placed from an end that lies within this of a known
+        occluder (the path's tissue band) is taken as a partial view instead
+        (:func:`~magsuture.servo.sensors.distrust_occluded_end`); None: occluders are ignored.
     still_window_s : float or None
         Window of consecutive trusted ticks over which the localized needle must move
         at least ``still_max_fraction`` of what the currents certainly move a needle
@@ -197,6 +201,7 @@ class SafetyConfig:
     reseed_frames: int = 5
     reseed_max_mm: float = 5.0
     reseed_max_deg: float = 25.0
+    occluder_tolerance_mm: float | None = 1.5
     still_window_s: float | None = 2.0
     still_min_predicted_mm: float = 1.0
     still_max_fraction: float = 0.3

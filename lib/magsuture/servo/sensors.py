@@ -15,12 +15,13 @@ from collections import deque
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
+import cv2
 import numpy as np
 
 from magsuture.errors import InputError
 from magsuture.frames import NEEDLE_LENGTH_MM, wrap_angle
 
-__all__ = ["Measurement", "PoseSensor", "GroundTruthSensor", "LocalizerSensor", "missing", "is_partial_view", "contain_in_needle"]
+__all__ = ["Measurement", "PoseSensor", "GroundTruthSensor", "LocalizerSensor", "missing", "is_partial_view", "contain_in_needle", "distrust_occluded_end"]
 
 
 @dataclass(frozen=True)
@@ -256,3 +257,53 @@ def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length
         return m
     note = f"{hi_seen - lo_seen:.1f} mm of the needle seen: centre moved {shift:+.1f} mm along it toward the prior"
     return Measurement(c + shift * u, m.theta, True, "; ".join(x for x in (m.reason, note) if x), m.latency_s, m.visible_mm, m.basis)
+
+
+def _distance_outside_mm(point: np.ndarray, polygon_mm: np.ndarray) -> float:
+    """How far ``point`` lies outside ``polygon_mm`` (shape (P, 2)); 0 inside."""
+    signed = cv2.pointPolygonTest(np.asarray(polygon_mm, dtype=np.float32).reshape(-1, 1, 2),
+                                  (float(point[0]), float(point[1])), True)
+    return max(0.0, -float(signed))
+
+
+def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle_length_mm: float = NEEDLE_LENGTH_MM, *,
+                          tolerance_mm: float = 1.5) -> Measurement:
+    """Do not place a partly seen needle from an end that lies at a known occluder.
+
+    The suture's tissue hides the part of the needle inside it, and the part seen
+    ends at the tissue's edge. That end is where the view stops, not a needle end,
+    though it looks like one: a localizer that places the centre from it holds the
+    needle at the tissue's edge while it slides in (the supervisor then sees a
+    needle that does not move with the currents). When the measurement was placed
+    from one end (``basis`` ``tip`` or ``tail``) and that end lies within
+    ``tolerance_mm`` of (or inside) an occluder while the view is shorter than the
+    needle, the centre goes back to the visible part's midpoint and the basis to
+    ``guess``: a partial view, however little is hidden, whose place along the axis
+    the loop takes from its prior (:func:`contain_in_needle` with no slack). The other end is not
+    taken instead: the localizer did not confirm it (a mask often stops short of the
+    tail, where the thread joins it).
+
+    Parameters
+    ----------
+    m : Measurement
+    occluders_mm : list of numpy.ndarray, each shape (P, 2)
+        Polygons in dish mm where the needle is hidden (the path's tissue band).
+    needle_length_mm, tolerance_mm : float
+
+    Returns
+    -------
+    Measurement
+        The partial view (its reason says why), or ``m``.
+    """
+    if not m.ok or m.visible_mm is None or not occluders_mm or m.basis not in ("tip", "tail"):
+        return m
+    u = np.array([math.cos(m.theta), math.sin(m.theta)])
+    ends = np.asarray(m.visible_mm, dtype=float)  # [tail side, tip side]
+    s_tail, s_tip = (ends - np.asarray(m.center_mm, dtype=float)) @ u
+    if s_tip - s_tail >= needle_length_mm:
+        return m
+    placed_from = ends[1] if m.basis == "tip" else ends[0]
+    if min(_distance_outside_mm(placed_from, poly) for poly in occluders_mm) > tolerance_mm:
+        return m
+    note = f"the {m.basis} side ends at the tissue, which may hide the rest: its place along the axis is unknown"
+    return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
