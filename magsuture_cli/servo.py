@@ -50,7 +50,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--polarity-check/--no-polarity-check", default=True,
               help="Judge which end is the tip from the needle's response to the currents and reverse a swapped track; stop when the localized pose does not respond at all (the paper trusts the network).")
 @click.option("--tissue-occludes/--no-tissue-occludes", default=True,
-              help="A view placed from an end at the path's tissue band is a partial view (the band may hide the rest of the needle).")
+              help="A view placed from an end at the tissue (on a rig the path's band; in simulation the scene's plate, C and D) is a partial view: the tissue may hide the rest.")
 @click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
@@ -70,7 +70,6 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     import numpy as np
 
     from magsuture.control.controller import ControllerConfig, TipController
-    from magsuture.control.planning import tissue_band_polygon
     from magsuture.errors import InputError, MsxError
     from magsuture.formats.path import read_path
     from magsuture.rig import load_rig
@@ -124,7 +123,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
                            polarity=PolarityConfig(enabled=polarity_check, start_prior=start_prior),
                            loop=LoopConfig(rate_hz=rate_hz, realtime=realtime or source != "sim", max_seconds=max_seconds),
                            attrs=attrs, progress=progress,
-                           occluders_mm=[tissue_band_polygon(path.tissue)] if tissue_occludes and path.tissue is not None else None)
+                           occluders_mm=_occluders(path, cam, source) if tissue_occludes else None)
     finally:
         signal.signal(signal.SIGTERM, previous)
         if live:
@@ -137,3 +136,13 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     click.echo(f"wrote {log_file}", err=True)
     if not result.ok:
         raise MsxError(f"servo stopped: {result.reason}")
+
+
+def _occluders(path, cam, source: str):
+    """Where the needle may be hidden: the simulated scene's tissue (none in A and B), or on a rig the path's band."""
+    if source == "sim":
+        scene = getattr(getattr(cam, "renderer", None), "scene", None)
+        return scene.tissue_polygons_mm() if scene is not None else None
+    from magsuture.control.planning import tissue_band_polygon
+
+    return [tissue_band_polygon(path.tissue)] if path.tissue is not None else None

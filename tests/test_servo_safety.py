@@ -196,9 +196,12 @@ def test_a_view_placed_from_an_end_at_the_tissue_becomes_a_partial_view():
     assert out.basis == "guess" and "ends at the tissue" in out.reason
     np.testing.assert_allclose(out.center_mm, [(-20.0 - 2.5) / 2, 0.0])
     assert is_partial_view(out)  # the loop now places it along the axis from its prior
-    # However little is hidden: 1 mm short of the needle is a partial view at the tissue (no slack there).
-    small = distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-25.0), [BAND])
-    assert small.basis == "guess" and is_partial_view(small, slack_mm=0.0) and not is_partial_view(small)
+    # At the tissue 2 mm short of the needle is a partial view (the tolerance, 1.5 mm, is the slack there);
+    # 1 mm short is a needle seen whole, its mask a little short.
+    short = distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-24.0), [BAND])
+    assert short.basis == "guess" and is_partial_view(short, slack_mm=1.5) and not is_partial_view(short)
+    whole = _placed_from_tip(tip_x=0.5, seen_from_x=-25.0)
+    assert distrust_occluded_end(whole, [BAND]) is whole
 
 
 @pytest.mark.parametrize("case", ["end away from the band", "placed from the free end", "seen whole", "no occluder"])

@@ -359,8 +359,8 @@ def run_servo(
             if occluders and safety.occluder_tolerance_mm is not None and slack is not None:
                 demoted = distrust_occluded_end(measurement, occluders, 2.0 * half_mm, tolerance_mm=safety.occluder_tolerance_mm)
                 if demoted is not measurement:
-                    # Hidden at the tissue: however little is missing, the place along the axis is unknown.
-                    measurement, slack = demoted, 0.0
+                    # Hidden at the tissue: more than a mask's shortfall missing, the place along the axis is unknown.
+                    measurement, slack = demoted, min(slack, safety.occluder_tolerance_mm)
             if slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack):
                 if t_path0 is None:
                     # At the start the prior is where the needle physically lies (coils off).

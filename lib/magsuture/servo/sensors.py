@@ -277,9 +277,10 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     needle that does not move with the currents). When the measurement was placed
     from one end (``basis`` ``tip`` or ``tail``) and that end lies within
     ``tolerance_mm`` of (or inside) an occluder while the view is shorter than the
-    needle, the centre goes back to the visible part's midpoint and the basis to
-    ``guess``: a partial view, however little is hidden, whose place along the axis
-    the loop takes from its prior (:func:`contain_in_needle` with no slack). The other end is not
+    needle by more than ``tolerance_mm`` too (a mask falls that short of a needle seen
+    whole), the centre goes back to the visible part's midpoint and the basis to
+    ``guess``: a partial view, whose place along the axis the loop takes from its
+    prior (:func:`contain_in_needle`, with ``tolerance_mm`` as the slack). The other end is not
     taken instead: the localizer did not confirm it (a mask often stops short of the
     tail, where the thread joins it).
 
@@ -288,7 +289,10 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     m : Measurement
     occluders_mm : list of numpy.ndarray, each shape (P, 2)
         Polygons in dish mm where the needle is hidden (the path's tissue band).
-    needle_length_mm, tolerance_mm : float
+    needle_length_mm : float
+    tolerance_mm : float
+        How near the occluder an end counts as at it, and how much shorter than the
+        needle a view there may be and still count as whole.
 
     Returns
     -------
@@ -300,7 +304,7 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     u = np.array([math.cos(m.theta), math.sin(m.theta)])
     ends = np.asarray(m.visible_mm, dtype=float)  # [tail side, tip side]
     s_tail, s_tip = (ends - np.asarray(m.center_mm, dtype=float)) @ u
-    if s_tip - s_tail >= needle_length_mm:
+    if s_tip - s_tail >= needle_length_mm - tolerance_mm:
         return m
     placed_from = ends[1] if m.basis == "tip" else ends[0]
     if min(_distance_outside_mm(placed_from, poly) for poly in occluders_mm) > tolerance_mm:
