@@ -12,7 +12,10 @@ One tick at time ``t`` (seconds since the loop started):
    model predicts (``search_radius_mm``); the supervisor trusts it (turning a
    180-degree flip back), rejects a jump, or coasts on the dipole model's prediction from the
    last trusted pose; the polarity monitor compares the observed move with the one the
-   currents should have caused and reverses the track when tip and tail are swapped;
+   currents should have caused and reverses the track when tip and tail are swapped, and the
+   stillness check (:mod:`magsuture.servo.stillness`) stops a localized needle that does not
+   slide as far as the currents certainly slide one (a look-alike); a view placed from an end
+   at a known occluder (the tissue) is taken as a partial view;
 3. ``control``:  ``currents = controller.step(pose, reference(t), dt)``, then the tracking and
    command checks;
 4. ``driver``:   ``set_currents`` and ``read_currents`` (each bounded by a timeout), the read-back check;
@@ -227,8 +230,8 @@ def run_servo(
     attrs : mapping
         Extra or overriding root attributes of the log (``environment``, ``rig_yaml`` from the file...).
     occluders_mm : list of numpy.ndarray (P, 2) or None
-        Where the needle may be hidden, dish mm (the path's tissue band): a view placed
-        from an end that lies there is taken as a partial view.
+        Where the needle may be hidden, dish mm (the tissue: on a rig the path's band): a
+        view placed from an end that lies there is taken as a partial view.
     progress : callable or None
         Called about every ``progress_interval_s`` with a dict: ``t_s``, ``duration_s``,
         ``tip_error_mm``, ``tip_rms_mm``, ``rate_hz``, ``status``, ``ticks``.

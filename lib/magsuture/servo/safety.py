@@ -22,6 +22,10 @@ trusted one; the answer is the pose to control on and a status:
 * without one for ``stale_timeout_s``, or once the coasted tip has travelled
   ``max_coast_mm`` from the last trusted pose (a slow needle may coast longer
   than a fast one: what matters is how far it went unseen), it **stops**;
+* over a 2 s window of trusted ticks, a localized centre that slid less than
+  ``still_max_fraction`` of what the currents certainly slide a needle (the model
+  with the rig's breakaway friction and a margin) **stops**: the localizer follows
+  a look-alike (:mod:`magsuture.servo.stillness`, run by the loop);
 * a trusted pose with either needle end outside the workspace (dish radius
   minus the rig's margin) **stops**, as does a tip error above
   ``max_tracking_error_mm`` (a runaway), a non-finite or over-limit command,
