@@ -217,3 +217,16 @@ def test_other_views_are_left_as_they_are(case):
     else:
         occluders = []
     assert distrust_occluded_end(m, occluders) is m
+
+
+def test_a_reversed_measurement_is_the_same_needle_named_the_other_way_round():
+    m = Measurement(np.array([1.0, -2.0]), 0.3, True, "seen", 0.01, np.array([[-9.0, -5.0], [10.0, 1.0]]), "tip")
+    r = m.reversed()
+    assert r.theta == pytest.approx(0.3 - math.pi) and r.basis == "tail" and r.reason == "seen"
+    np.testing.assert_array_equal(r.center_mm, m.center_mm)
+    np.testing.assert_array_equal(r.visible_mm, m.visible_mm[::-1])
+    np.testing.assert_allclose(r.tip_mm(), m.center_mm - (m.tip_mm() - m.center_mm))
+    back = r.reversed()
+    assert back.theta == pytest.approx(m.theta) and back.basis == "tip"
+    np.testing.assert_array_equal(back.visible_mm, m.visible_mm)
+    assert missing("blood").reversed().reason == "blood"
