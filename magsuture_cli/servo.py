@@ -51,12 +51,15 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
               help="Judge which end is the tip from the needle's response to the currents and reverse a swapped track; stop when the localized pose does not respond at all (the paper trusts the network).")
 @click.option("--tissue-occludes/--no-tissue-occludes", default=True,
               help="A view placed from an end at the tissue (on a rig the path's band; in simulation the scene's plate, C and D) is a partial view: the tissue may hide the rest.")
+@click.option("--record-video", type=click.Path(dir_okay=False), default=None,
+              help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
+@click.option("--record-every", type=int, default=1, show_default=True, help="With --record-video: keep one frame in this many.")
 @click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, friction_compensation, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
             max_coast_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, tissue_occludes,
-            start_prior) -> None:
+            record_video, record_every, start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     The coils stay off until the needle is found, steady, at the path's start
@@ -87,7 +90,13 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     if (source == "sim") != (driver == "sim"):
         raise InputError(f"--source {source} with --driver {driver}: the simulated plant moves only with --driver sim, and --driver sim drives only --source sim")
     cam, drv, dish = make_source(source, path, rig, plant_config_from(plant_preset, plant_config, rig), rng, category,
-                                 render=localizer == "network")
+                                 render=localizer == "network" or record_video is not None)
+    if record_video is not None:
+        from magsuture.servo.record import RecordingSource
+
+        scene = getattr(getattr(cam, "renderer", None), "scene", None) if source == "sim" else None
+        cam = RecordingSource(cam, record_video, fps=rate_hz / max(record_every, 1), every=record_every, scene=scene,
+                              category=category if source == "sim" else "")
     if dish_file:
         from magsuture.formats.dish import read_dish
 
@@ -134,6 +143,8 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
         f"{result.deadline_misses} deadline misses; coils {'zeroed' if result.zeroed else 'NOT confirmed zero'}"
     )
     click.echo(f"wrote {log_file}", err=True)
+    if record_video is not None and cam.frames_written:
+        click.echo(f"wrote {record_video} ({cam.frames_written} frames)" + (" and its labels" if source == "sim" else ""), err=True)
     if not result.ok:
         raise MsxError(f"servo stopped: {result.reason}")
 
