@@ -16,7 +16,7 @@ DATA ?= data
 MODEL ?= models/msx-fast-sim
 TRAIN_SIZE ?= 256
 
-.PHONY: help venv test test-all demo clean bench data masks model model-wide eval servo-eval
+.PHONY: help venv test test-all demo clean bench data masks model model-wide eval servo-eval servo-rec model-servo
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -82,10 +82,13 @@ eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml
 SERVO_SEEDS ?= 1 2 3
 SERVO_RUN = $(MSX) servo --sim --path $(OUT)/servo/running.yaml
 
-servo-eval: $(STAMP) ## The paper's running-suture experiment in simulation: A-D x SERVO_SEEDS scenes, network and ideal localizer
+# The paper's path: three passes through a 5 mm band at 0.2 mm/s.
+$(OUT)/servo/running.yaml: | $(STAMP)
 	mkdir -p $(OUT)/servo
 	$(MSX) plan-path running --tissue-center 0 0 --tissue-angle 90 --passes 3 --bite 3 --spacing 5 --speed 0.2 \
-	  --out $(OUT)/servo/running.yaml --preview $(OUT)/servo/running.png
+	  --out $@ --preview $(OUT)/servo/running.png
+
+servo-eval: $(STAMP) $(OUT)/servo/running.yaml ## The paper's running-suture experiment in simulation: A-D x SERVO_SEEDS scenes, network and ideal localizer
 	@# The network runs (every tick rendered and localized, about 5 min each on 2 cores), JOBS at a time;
 	@# a run the supervisor stops is a result, not a failure of the target.
 	for s in $(SERVO_SEEDS); do for c in A B C D; do echo "$$c $$s"; done; done | xargs -P $(JOBS) -L 1 sh -c \
@@ -99,6 +102,25 @@ servo-eval: $(STAMP) ## The paper's running-suture experiment in simulation: A-D
 	$(MSX) eval $(OUT)/servo/network_*.h5 --out $(OUT)/servo/report_network
 	$(MSX) eval $(OUT)/servo/truth_*.h5 --out $(OUT)/servo/report_truth
 	$(MSX) eval $(OUT)/servo/paperlaw_*.h5 --out $(OUT)/servo/report_paperlaw
+
+# An experiment, not the shipped model (README, Control): the shipped model fine-tuned on sim-train plus
+# the servo's own scenes at other seeds than servo-eval's: ideal-localizer runs of the running suture,
+# recorded at 2 frames/s (10 Hz loop, one frame in 5) with their exact labels.
+SERVO_REC_SEEDS ?= 100 101 102 103
+SERVO_TUNED := $(DATA)/runs/$(notdir $(MODEL))-servo
+servo-rec: $(STAMP) $(OUT)/servo/running.yaml ## Record labelled servo runs for the servo fine-tuning experiment (JOBS at a time)
+	mkdir -p $(DATA)/servo-rec
+	for s in $(SERVO_REC_SEEDS); do for c in A B C D; do echo "$$c $$s"; done; done | xargs -P $(JOBS) -L 1 sh -c \
+	  'test -f $(DATA)/servo-rec/servo_$$0_s$$1.labels.h5 || $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$0 --seed $$1 \
+	   --localizer truth --rate 10 --record-video $(DATA)/servo-rec/servo_$$0_s$$1.mp4 --record-every 5 \
+	   --log $(DATA)/servo-rec/servo_$$0_s$$1.h5 > $(DATA)/servo-rec/servo_$$0_s$$1.txt 2>&1'
+$(DATA)/sim-train-servo-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml
+	$(MAKE) servo-rec
+	$(MSX) build-masks $(DATA)/sim-train/*.labels.h5 $(DATA)/servo-rec/*.labels.h5 --out $@ --size $(TRAIN_SIZE) --fps 0 --preview 8
+model-servo: $(SERVO_TUNED)/model.yaml ## Experiment: fine-tune the shipped model on the servo's own scenes (~15 min on 2 cores)
+$(SERVO_TUNED)/model.yaml: $(DATA)/sim-train-servo-$(TRAIN_SIZE).h5 datasets/finetune-servo.yaml
+	$(MSX) train $< --out $(SERVO_TUNED) --preset fast --config datasets/finetune-servo.yaml --epochs 40 --optimizer adam \
+	  --threads 2 --seed 0 --name $(notdir $(SERVO_TUNED)) --amp --mask-bce-weight 1 --lr 3e-4 --max-steps 1500 --init-from $(MODEL)
 
 bench: $(STAMP) ## Measure speed and memory (see BENCHMARKS.md for the recorded results)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run.py --model $(MODEL) --out $(OUT)/bench
