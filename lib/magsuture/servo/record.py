@@ -15,28 +15,20 @@ what it recorded.
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from magsuture.errors import InputError
 from magsuture.formats.labels import TissuePolygon, VideoLabels, write_labels
-from magsuture.frames import NEEDLE_LENGTH_MM
+from magsuture.frames import NEEDLE_LENGTH_MM, needle_endpoints
+from magsuture.sim.render import end_hidden_by_tissue
 from magsuture.sim.video import labels_path_for
 from magsuture.video import VideoWriter
 
 __all__ = ["RecordingSource"]
-
-
-def _inside(point_mm: np.ndarray, polygons_mm: list[np.ndarray]) -> bool:
-    return any(
-        cv2.pointPolygonTest(np.asarray(p, dtype=np.float32).reshape(-1, 1, 2), (float(point_mm[0]), float(point_mm[1])), False) > 0
-        for p in polygons_mm
-    )
 
 
 class RecordingSource:
@@ -60,10 +52,12 @@ class RecordingSource:
     category : str
         The labels' category.
     needle_length_mm : float
+    end_radius_mm : float
+        An end within this of the tissue is labelled hidden (as the renderer labels it).
     """
 
     def __init__(self, source: Any, path: os.PathLike | str, *, fps: float, every: int = 1, scene: Any = None,
-                 category: str = "", needle_length_mm: float = NEEDLE_LENGTH_MM) -> None:
+                 category: str = "", needle_length_mm: float = NEEDLE_LENGTH_MM, end_radius_mm: float = 0.5) -> None:
         if int(every) != every or every < 1:
             raise InputError(f"--record-every must be a whole number >= 1; got {every}")
         if not fps > 0:
@@ -77,6 +71,7 @@ class RecordingSource:
         self.scene = scene
         self.category = category
         self.length_mm = float(needle_length_mm)
+        self.end_radius_mm = float(end_radius_mm)
         self.name = getattr(source, "name", type(source).__name__)
         self._writer: VideoWriter | None = None
         self._read = 0
@@ -111,13 +106,12 @@ class RecordingSource:
         tissue_mm = self.scene.tissue_polygons_mm()
         labels = VideoLabels.empty(self.path.name, n, self.fps, size, category=self.category, dish=dish, source="simulate")
         labels.tissue = [TissuePolygon(p, 0, n - 1) for p in self.scene.tissue_polygons_px()] if n else []
-        half = 0.5 * self.length_mm
+        r = self.end_radius_mm
         for i, (center, theta) in enumerate(self._poses):
-            u = np.array([math.cos(theta), math.sin(theta)])
-            tip, tail = center + half * u, center - half * u
+            tip, tail = needle_endpoints(center, theta, self.length_mm)
             tip_px, tail_px = dish.mm_to_px(np.array([tip, tail]))
-            labels.set_frame(i, tip_px=tip_px, tail_px=tail_px, tip_visible=not _inside(tip, tissue_mm),
-                             tail_visible=not _inside(tail, tissue_mm), origin="simulated", keyframe=True)
+            labels.set_frame(i, tip_px=tip_px, tail_px=tail_px, tip_visible=not end_hidden_by_tissue(tip, tissue_mm, r),
+                             tail_visible=not end_hidden_by_tissue(tail, tissue_mm, r), origin="simulated", keyframe=True)
             labels.center_px[i] = dish.mm_to_px(center[None])[0]
             labels.theta[i] = theta
         return labels

@@ -288,7 +288,7 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     ----------
     m : Measurement
     occluders_mm : list of numpy.ndarray, each shape (P, 2)
-        Polygons in dish mm where the needle is hidden (the path's tissue band).
+        Polygons in dish mm where the needle may be hidden (the tissue).
     needle_length_mm : float
     tolerance_mm : float
         How near the occluder an end counts as at it, and how much shorter than the

@@ -51,7 +51,7 @@ class StillnessCheck:
     window_s : float
         Length of the window of consecutive trusted ticks, seconds.
     min_predicted_mm : float
-        Least predicted motion of an end over the window for the check to judge.
+        Least predicted motion of the centre over the window for the check to judge.
     max_fraction : float
         The localized centre must go at least this fraction of the predicted motion.
     friction_margin : float
@@ -66,10 +66,12 @@ class StillnessCheck:
         self.max_fraction = float(max_fraction)
         # Per trusted tick: (time, its centre (2,), the model's least move of the centre since the tick before (2,)).
         self._ticks: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._moved_predicted = np.zeros(2)  # the sum of the moves of every tick after the window's first
 
     def reset(self) -> None:
         """Start a new window (after a gap in the trusted ticks, or when the track's polarity changed)."""
         self._ticks.clear()
+        self._moved_predicted = np.zeros(2)
 
     def update(
         self,
@@ -96,15 +98,18 @@ class StillnessCheck:
             return None
         c0, th0, currents, t0 = previous
         predicted, _ = predict_pose(self.rig, c0, th0, currents, float(t_s) - float(t0), friction_scale=self.friction_scale)
-        self._ticks.append((float(t_s), center, np.asarray(predicted, dtype=float) - np.asarray(c0, dtype=float)))
+        step = np.asarray(predicted, dtype=float) - np.asarray(c0, dtype=float)
+        self._ticks.append((float(t_s), center, step))
+        self._moved_predicted = self._moved_predicted + step
         full = self.window_s - 1e-6  # loop times are sums of float periods
         while len(self._ticks) > 2 and t_s - self._ticks[1][0] >= full:
             self._ticks.popleft()
+            self._moved_predicted = self._moved_predicted - self._ticks[0][2]  # the new first tick's move is before the window
         t_first, center_first, _ = self._ticks[0]
         span = t_s - t_first
         if span < full:
             return None
-        moved_predicted = float(np.linalg.norm(sum(s for _, _, s in list(self._ticks)[1:])))
+        moved_predicted = float(np.linalg.norm(self._moved_predicted))
         moved = float(np.linalg.norm(center - center_first))
         if moved_predicted >= self.min_predicted_mm and moved < self.max_fraction * moved_predicted:
             return Stop(Status.LOCALIZATION_UNRESPONSIVE, (
