@@ -84,6 +84,10 @@ def test_one_doubtful_end_places_the_centre_from_the_other():
     assert pose.basis == CenterBasis.BOTH
 
 
+def tail_true(center, theta):
+    return needle_endpoints(center, theta, L)[1]
+
+
 def test_the_pipeline_finds_the_centre_when_the_mask_loses_the_tail():
     rng = np.random.default_rng(0)
     center, theta = np.array([4.0, -6.0]), math.radians(28.0)
@@ -97,10 +101,15 @@ def test_the_pipeline_finds_the_centre_when_the_mask_loses_the_tail():
     n = np.array([-d[1], d[0]]) * GEO.length_mm_to_net_px(NEEDLE_DIAMETER_MM) / 2
     mask = np.zeros((256, 256), np.float32)
     cv2.fillPoly(mask, [np.round(np.array([a + n, b + n, b - n, a - n]) * 256).astype(np.int32)], 1.0, shift=8)
-    with_frame = analyse_mask(mask, bits_for(theta), GEO, rng=rng, frame_bgr=img).estimate
+    no_trace = LocalizerConfig(input_size=256, end_trace=False)
+    with_frame = analyse_mask(mask, bits_for(theta), GEO, no_trace, rng=rng, frame_bgr=img).estimate
     assert with_frame.basis == "tip" and "does not confirm the tail's end" in with_frame.reason
     assert np.linalg.norm(with_frame.center_mm - center) < 0.4
+    # Following the bar in the frame finds the lost tail itself: both ends, the midpoint.
+    traced = analyse_mask(mask, bits_for(theta), GEO, rng=rng, frame_bgr=img)
+    assert traced.estimate.basis == "both" and np.linalg.norm(traced.estimate.center_mm - center) < 0.3
+    assert np.linalg.norm(GEO.dish.px_to_mm(traced.estimate.seen_ends_px[0]) - tail_true(center, theta)) < 0.4
     blind = analyse_mask(mask, bits_for(theta), GEO, rng=rng).estimate  # no frame: the paper's midpoint
     assert blind.basis == "both" and np.linalg.norm(blind.center_mm - center) > 1.5
-    off = analyse_mask(mask, bits_for(theta), GEO, LocalizerConfig(input_size=256, end_check=False), rng=rng, frame_bgr=img).estimate
+    off = analyse_mask(mask, bits_for(theta), GEO, LocalizerConfig(input_size=256, end_check=False, end_trace=False), rng=rng, frame_bgr=img).estimate
     assert off.basis == "both"

@@ -109,6 +109,18 @@ class LocalizerConfig:
         An end beyond which more than this fraction of the samples is saturated is doubtful (0.3).
     end_check_max_shortfall_mm : float
         Only for a needle seen at most this much shorter than its length (8 mm).
+    end_trace : bool
+        Before the end check, follow the needle's bar in the frame along the fitted
+        line beyond each visible end (:mod:`magsuture.localize.end_trace`; not in
+        the paper): the mask often stops short of an end the frame shows.
+    end_trace_min_contrast : float
+        A traced sample is the needle's where its axis differs from the background
+        by at least this fraction of the needle's own contrast (0.5) ...
+    end_trace_max_mismatch : float
+        ... and its axis colour is within this fraction of that contrast of the
+        needle's own axis colour (0.5).
+    end_trace_max_gap_mm : float
+        Stretches up to this long that do not look like the needle are walked over (1 mm).
     debias : bool
         Use the bias map (paper: yes).
     debias_alpha : float
@@ -149,6 +161,10 @@ class LocalizerConfig:
     end_check_continuation: float = 0.4
     end_check_saturation: float = 0.3
     end_check_max_shortfall_mm: float = 8.0
+    end_trace: bool = True
+    end_trace_min_contrast: float = 0.5
+    end_trace_max_mismatch: float = 0.5
+    end_trace_max_gap_mm: float = 1.0
     debias: bool = True
     debias_alpha: float = DEFAULT_ALPHA
     debias_threshold: float = DEFAULT_THRESHOLD
@@ -187,7 +203,7 @@ class LocalizerConfig:
         for name in ("mask_threshold", "visibility_threshold", "debias_threshold", "end_check_saturation"):
             if not (0.0 <= float(getattr(self, name)) < 1.0):
                 raise bad(name, "a number in [0, 1)")
-        for name in ("end_check_continuation", "end_check_max_shortfall_mm"):
+        for name in ("end_check_continuation", "end_check_max_shortfall_mm", "end_trace_min_contrast", "end_trace_max_mismatch"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
                 raise bad(name, "a positive number")
@@ -211,6 +227,8 @@ class LocalizerConfig:
             raise bad("crop_margin", "a non-negative fraction")
         if self.max_length_factor is not None and not (math.isfinite(float(self.max_length_factor)) and float(self.max_length_factor) >= 1.0):
             raise bad("max_length_factor", "a number of needle lengths >= 1, or null")
+        if not (math.isfinite(float(self.end_trace_max_gap_mm)) and float(self.end_trace_max_gap_mm) >= 0.0):
+            raise bad("end_trace_max_gap_mm", "a non-negative number of millimetres")
         if not math.isfinite(float(self.endpoint_extension_px)):
             raise bad("endpoint_extension_px", "a finite number of pixels")
         for name in ("dbscan_min_samples", "ransac_max_trials"):

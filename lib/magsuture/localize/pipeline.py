@@ -30,6 +30,7 @@ from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.correction import correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
+from magsuture.localize.end_trace import trace_ends
 from magsuture.localize.expectation import Expectation, expectation_region, expected_segment_net, near_segment
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
@@ -323,6 +324,18 @@ def analyse_mask(
 
     ends_net = np.stack([end_lo, end_hi])
     ends_px = geometry.net_to_frame(ends_net)
+    if config.end_trace and frame_bgr is not None:
+        ends_px, _ = trace_ends(
+            frame_bgr,
+            ends_px,
+            geometry.dish.px_per_mm,
+            config.needle_diameter_mm,
+            config.needle_length_mm,
+            min_contrast=config.end_trace_min_contrast,
+            max_mismatch=config.end_trace_max_mismatch,
+            max_gap_mm=config.end_trace_max_gap_mm,
+        )
+        ends_net = np.asarray(geometry.frame_to_net(ends_px), dtype=float)
     ends_mm = geometry.dish.px_to_mm(ends_px)
     doubtful = (False, False)
     if config.end_check and frame_bgr is not None:

@@ -1,0 +1,267 @@
+"""Follow the needle in the frame beyond where the network's mask stops.
+
+The mask often stops short of a needle end that the frame shows plainly: where
+the suture thread leaves the tail, across the ring light's reflected LED spots,
+or wherever the network is unsure (the shipped model loses much of a needle
+lying near the image's x axis). The fitted line is precise across the needle
+(0.03-0.08 mm), so the rest of the needle lies on it: walking outward from a
+visible end along the line, in ORIGINAL frame pixels, the bar goes on as long
+as the axis looks like the needle's own axis just inside the end and differs
+from the background beside it. Where it stops (a real end, the edge of tissue
+that hides the rest, the needle fading under blood), the walk stops.
+
+What is not the needle is told apart by its colour: the thread that leaves the
+tail is dark, the needle's axis is its bright specular line; a tissue plate or
+the background beside the needle looks like the background. Short gaps (an LED
+spot, a bubble) are walked over. The traced needle is never longer than the
+needle: when both walks together would make it longer, the end whose walk
+matched the needle's colour less well gives way.
+
+The decision what the new ends mean (the tip or the tail, a real end or an
+occluded one) stays with the visibility bits and the end check.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+__all__ = ["TracedEnd", "trace_end", "trace_ends"]
+
+# The needle's own look is taken 1.5-5 mm inside the end, as in the end check.
+_INSIDE_MM = (-5.0, -1.5)
+# Across the fitted line: where the bar may lie (+-0.6 widths, 0.1 apart), and two
+# side bands of background at 2.5-3.5 widths.
+_ACROSS_WIDTHS = np.round(np.arange(-0.6, 0.61, 0.1), 2)
+_SIDE_WIDTHS = np.array([-3.5, -2.5, 2.5, 3.5])
+# The profile compared: +-0.3 widths about the bar's middle (inside the needle,
+# whose edges lie at +-0.5). How many offsets the followed middle may move a step.
+_HALF = 3
+_DRIFT = 2
+# Below this colour distance between axis and background the needle's own look
+# is noise: no walk (0-441 scale; the bar in a clean scene is 40-120).
+_MIN_OWN_CONTRAST = 12.0
+
+
+@dataclass(frozen=True)
+class TracedEnd:
+    """One end after the walk along the needle's line.
+
+    Attributes
+    ----------
+    end_px : numpy.ndarray, shape (2,)
+        The end, frame pixels (the visible end itself when nothing was found beyond it).
+    extension_mm : float
+        How far the end moved outward.
+    mismatch : float
+        Mean colour distance of the walked axis samples from the needle's own axis
+        colour, in units of the needle's contrast (0: the same look; nan: no walk).
+    """
+
+    end_px: np.ndarray
+    extension_mm: float
+    mismatch: float
+
+
+def _sample(image: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Bilinear colours at ``points`` (..., 2) of ``image`` (H, W, C) -> (N, C) float."""
+    mx = np.ascontiguousarray(points[..., 0], dtype=np.float32)
+    my = np.ascontiguousarray(points[..., 1], dtype=np.float32)
+    out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return out.reshape(-1, image.shape[2] if image.ndim == 3 else 1).astype(np.float64)
+
+
+def _walk(needle_like: np.ndarray, *, max_gap: int, min_run: int) -> int:
+    """Index of the last sample of the bar walked from sample 0, or -1.
+
+    Runs of needle-like samples are followed across gaps of at most ``max_gap``
+    samples; the run touching the start counts whatever its length, a run
+    beyond a gap only when at least ``min_run`` samples long (else the walk ends).
+    """
+    last, i, n = -1, 0, len(needle_like)
+    while i < n:
+        if not needle_like[i]:
+            if i - last - 1 >= max_gap:
+                break
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and needle_like[j + 1]:
+            j += 1
+        if i > last + 1 and j - i + 1 < min_run:
+            break
+        last, i = j, j + 1
+    return last
+
+
+def _bar_beyond(
+    img: np.ndarray,
+    e: np.ndarray,
+    d: np.ndarray,
+    px_per_mm: float,
+    needle_width_mm: float,
+    step_mm: float,
+    t_out: np.ndarray,
+    min_contrast: float,
+    max_mismatch: float,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """Contrast and profile mismatch (both in units of the needle's own contrast) at ``t_out`` mm
+    beyond the end ``e`` along the unit direction ``d``; None where the needle's own look is noise."""
+    n = np.array([-d[1], d[0]])
+    w = needle_width_mm * px_per_mm
+    t_in = np.arange(*_INSIDE_MM, step_mm)
+    t = np.concatenate([t_in, t_out]) * px_per_mm
+    s = np.concatenate([_ACROSS_WIDTHS, _SIDE_WIDTHS]) * w
+    colours = _sample(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
+    n_in, n_across = len(t_in), len(_ACROSS_WIDTHS)
+    side = np.median(colours[:, n_across:], axis=1)  # (steps, C)
+    # The needle's own across-profile just inside the end, and where its middle lies
+    # across the fitted line (the line may be off by a fraction of the width).
+    profile = np.median(colours[:n_in, :n_across], axis=0)  # (offsets, C)
+    own_side = np.median(side[:n_in], axis=0)
+    distinct = np.linalg.norm(profile - own_side, axis=1)
+    bar = np.flatnonzero(distinct >= 0.5 * distinct.max())
+    centre = int(np.clip(round(float(bar.mean())), _HALF, n_across - 1 - _HALF))
+    own_profile = profile[centre - _HALF : centre + _HALF + 1]
+    own = float(np.mean(distinct[centre - _HALF : centre + _HALF + 1]))
+    if own < _MIN_OWN_CONTRAST:
+        return None
+    out, out_side = colours[n_in:, :n_across], side[n_in:]
+    contrast = np.empty(len(t_out))
+    mismatch = np.empty(len(t_out))
+    for k in range(len(t_out)):
+        # The whole profile, not the axis alone, must match: a thread is narrower than the
+        # needle, and where its dark line blends with the background it matches the
+        # colour of a grey needle's axis but not its width. The followed line may move
+        # by 0.2 widths a step (a line tilted by a degree is 0.3 mm off after 15 mm).
+        best = (np.inf, centre)
+        for c in range(max(centre - _DRIFT, _HALF), min(centre + _DRIFT, n_across - 1 - _HALF) + 1):
+            window = out[k, c - _HALF : c + _HALF + 1]
+            miss = float(np.mean(np.linalg.norm(window - own_profile, axis=1))) / own
+            if miss < best[0]:
+                best = (miss, c)
+        mismatch[k], c = best
+        contrast[k] = float(np.mean(np.linalg.norm(out[k, c - _HALF : c + _HALF + 1] - out_side[k], axis=1))) / own
+        if contrast[k] >= min_contrast and mismatch[k] <= max_mismatch:
+            centre = c
+    return contrast, mismatch
+
+
+def trace_end(
+    image: np.ndarray,
+    end_px: np.ndarray,
+    outward_px: np.ndarray,
+    px_per_mm: float,
+    needle_width_mm: float,
+    *,
+    max_extension_mm: float,
+    step_mm: float = 0.25,
+    max_gap_mm: float = 1.0,
+    min_contrast: float = 0.5,
+    max_mismatch: float = 0.5,
+    min_run_mm: float = 0.75,
+) -> TracedEnd:
+    """Walk outward from one visible end while the frame shows the needle's bar.
+
+    Parameters
+    ----------
+    image : numpy.ndarray, uint8, shape (H, W, 3) or (H, W)
+        The original frame.
+    end_px : array_like, shape (2,)
+        The visible end ``(u, v)``, frame pixels.
+    outward_px : array_like, shape (2,)
+        Direction out of the needle at this end (frame pixels; normalised here).
+    px_per_mm : float
+        Frame pixels per millimetre at the dish.
+    needle_width_mm : float
+        The needle's diameter.
+    max_extension_mm : float
+        The walk goes no further (what is left of the needle's length).
+    step_mm : float
+        Spacing of the samples along the line.
+    max_gap_mm : float
+        A stretch up to this long that does not look like the needle is walked over.
+    min_contrast : float
+        A sample is the needle's where its axis differs from the background beside it
+        by at least this fraction of the needle's own contrast ...
+    max_mismatch : float
+        ... and its axis colour lies within this fraction of that contrast of the
+        needle's own axis colour.
+    min_run_mm : float
+        Beyond a gap, the bar must go on at least this long to count (the first
+        millimetre of a thread leaving the tail in line is as dark as a shadowed
+        needle; a needle goes on).
+
+    Returns
+    -------
+    TracedEnd
+    """
+    img = image if image.ndim == 3 else image[:, :, None]
+    e = np.asarray(end_px, dtype=float)
+    d = np.asarray(outward_px, dtype=float)
+    d = d / max(float(np.hypot(*d)), 1e-12)
+    nothing = TracedEnd(end_px=e.copy(), extension_mm=0.0, mismatch=float("nan"))
+    if max_extension_mm < step_mm:
+        return nothing
+    t_out = np.arange(step_mm, float(max_extension_mm) + 1e-9, step_mm)
+    measured = _bar_beyond(img, e, d, float(px_per_mm), float(needle_width_mm), step_mm, t_out, min_contrast, max_mismatch)
+    if measured is None:
+        return nothing
+    contrast, mismatch = measured
+    needle_like = (contrast >= min_contrast) & (mismatch <= max_mismatch)
+    last = _walk(needle_like, max_gap=int(round(max_gap_mm / step_mm)), min_run=int(round(min_run_mm / step_mm)))
+    if last < 0:
+        return nothing
+    ext = float(t_out[last])
+    walked = mismatch[: last + 1][needle_like[: last + 1]]
+    return TracedEnd(end_px=e + ext * float(px_per_mm) * d, extension_mm=ext, mismatch=float(np.mean(walked)))
+
+
+def trace_ends(
+    image: np.ndarray,
+    ends_px: np.ndarray,
+    px_per_mm: float,
+    needle_width_mm: float,
+    needle_length_mm: float,
+    *,
+    length_slack_mm: float = 0.5,
+    **walk: float,
+) -> tuple[np.ndarray, tuple[TracedEnd, TracedEnd]]:
+    """Extend both visible ends along their line as far as the frame shows the needle.
+
+    Parameters
+    ----------
+    image : numpy.ndarray, uint8, shape (H, W, 3) or (H, W)
+    ends_px : array_like, shape (2, 2)
+        The two visible ends, frame pixels, in any order.
+    px_per_mm, needle_width_mm : float
+    needle_length_mm : float
+        The traced needle is at most this long plus ``length_slack_mm``.
+    **walk
+        Options of :func:`trace_end` (``step_mm``, ``max_gap_mm``, ``min_contrast``, ``max_mismatch``).
+
+    Returns
+    -------
+    ends_px : numpy.ndarray, shape (2, 2)
+        The extended ends, in the order given.
+    traced : (TracedEnd, TracedEnd)
+    """
+    ends = np.asarray(ends_px, dtype=float).reshape(2, 2)
+    axis = ends[1] - ends[0]
+    seen_mm = float(np.hypot(*axis)) / float(px_per_mm)
+    room = max(float(needle_length_mm) + float(length_slack_mm) - seen_mm, 0.0)
+    a = trace_end(image, ends[0], -axis, px_per_mm, needle_width_mm, max_extension_mm=room, **walk)
+    b = trace_end(image, ends[1], axis, px_per_mm, needle_width_mm, max_extension_mm=room, **walk)
+    if a.extension_mm + b.extension_mm > room:
+        # Longer than the needle: one walk went on along something else. The walk
+        # that looked less like the needle keeps only what the other leaves.
+        worse_is_a = a.mismatch > b.mismatch
+        keep, give = (b, a) if worse_is_a else (a, b)
+        left = max(room - keep.extension_mm, 0.0)
+        direction = (-axis if worse_is_a else axis) / max(float(np.hypot(*axis)), 1e-12)
+        origin = ends[0] if worse_is_a else ends[1]
+        give = TracedEnd(end_px=origin + left * float(px_per_mm) * direction, extension_mm=left, mismatch=give.mismatch)
+        a, b = (give, keep) if worse_is_a else (keep, give)
+    return np.stack([a.end_px, b.end_px]), (a, b)

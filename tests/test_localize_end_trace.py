@@ -1,0 +1,132 @@
+"""Following the needle's bar beyond the mask's ends: a lost end found, a thread, a gap, the length cap."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
+from magsuture.localize.end_trace import trace_end, trace_ends
+
+DISH = DishCalibration((640.0, 512.0), 500.0)  # 11.8 px/mm, the simulator's camera
+PPM = DISH.px_per_mm
+L = NEEDLE_LENGTH_MM
+W = NEEDLE_DIAMETER_MM
+
+
+def bar(img, a_px, b_px, width_mm, colour):
+    """Draw an anti-aliased bar of ``width_mm`` from ``a_px`` to ``b_px``."""
+    d = (b_px - a_px) / np.linalg.norm(b_px - a_px)
+    n = np.array([-d[1], d[0]]) * width_mm * PPM / 2
+    poly = np.array([a_px + n, b_px + n, b_px - n, a_px - n])
+    cv2.fillPoly(img, [np.round(poly * 16).astype(np.int32)], colour, lineType=cv2.LINE_AA, shift=4)
+
+
+def scene(center_mm, theta, *, thread_mm=0.0, thread_width_mm=0.3, spot_at_mm=None, background=(150, 120, 100)):
+    """A grey needle with a bright axis and dark edges; optional thread in line with the tail and a bright spot.
+
+    Returns (image, tip_px, tail_px)."""
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = background
+    tip, tail = needle_endpoints(np.asarray(center_mm, float), theta, L)
+    a, b = DISH.mm_to_px(tail), DISH.mm_to_px(tip)
+    d = (b - a) / np.linalg.norm(b - a)
+    if thread_mm:
+        bar(img, a - thread_mm * PPM * d, a, thread_width_mm, (30, 30, 30))
+    bar(img, a, b, W, (60, 60, 60))  # the dark edges
+    bar(img, a, b, 0.45 * W, (105, 110, 110))  # the steel between them
+    if spot_at_mm is not None:
+        cv2.circle(img, tuple(int(round(c)) for c in a + spot_at_mm * PPM * d), int(0.25 * PPM), (250, 250, 250), -1)
+    return cv2.GaussianBlur(img, (0, 0), 0.8), b, a
+
+
+def along_mm(p, q, d):
+    """Signed distance from q to p along the unit direction d, millimetres."""
+    return float((np.asarray(p) - np.asarray(q)) @ d) / PPM
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 23.0, 90.0, -140.0])
+def test_a_lost_end_is_found_where_the_bar_stops(theta_deg):
+    img, tip, tail = scene([2.0, -1.0], math.radians(theta_deg))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    seen_tip = tip - 9.0 * PPM * d  # the mask lost the last 9 mm
+    got = trace_end(img, seen_tip, d, PPM, W, max_extension_mm=15.0)
+    assert got.extension_mm > 8.0
+    assert abs(along_mm(got.end_px, tip, d)) <= 0.3
+
+
+def test_a_real_end_does_not_move():
+    img, tip, tail = scene([0.0, 0.0], 0.3)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    got = trace_end(img, tip, d, PPM, W, max_extension_mm=10.0)
+    assert got.extension_mm <= 0.25
+
+
+def test_a_thread_in_line_with_the_tail_is_not_the_needle():
+    img, tip, tail = scene([0.0, 3.0], math.radians(10.0), thread_mm=12.0)
+    d = (tail - tip) / np.linalg.norm(tail - tip)  # outward at the tail
+    seen_tail = tail - 4.0 * PPM * d
+    got = trace_end(img, seen_tail, d, PPM, W, max_extension_mm=10.0)
+    assert abs(along_mm(got.end_px, tail, d)) <= 0.3
+
+
+def test_a_bright_spot_on_the_needle_is_walked_over():
+    img, tip, tail = scene([0.0, 0.0], math.radians(-35.0), spot_at_mm=14.0)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    seen_tip = tail + 13.0 * PPM * d  # the mask stopped at the spot
+    got = trace_end(img, seen_tip, d, PPM, W, max_extension_mm=12.0)
+    assert abs(along_mm(got.end_px, tip, d)) <= 0.3
+
+
+def test_a_tilted_line_still_reaches_the_end():
+    # The fitted line is 1 degree off the bar and crosses it at the seen end.
+    theta = math.radians(12.0)
+    img, tip, tail = scene([0.0, 0.0], theta)
+    d_true = (tip - tail) / np.linalg.norm(tip - tail)
+    seen_tip = tip - 12.0 * PPM * d_true
+    c, s = math.cos(math.radians(1.0)), math.sin(math.radians(1.0))
+    d = np.array([c * d_true[0] - s * d_true[1], s * d_true[0] + c * d_true[1]])
+    got = trace_end(img, seen_tip, d, PPM, W, max_extension_mm=15.0)
+    assert abs(along_mm(got.end_px, tip, d_true)) <= 0.4
+
+
+def test_no_contrast_no_walk():
+    img = np.full((1024, 1280, 3), 128, np.uint8)
+    got = trace_end(img, np.array([600.0, 500.0]), np.array([1.0, 0.0]), PPM, W, max_extension_mm=10.0)
+    assert got.extension_mm == 0.0 and math.isnan(got.mismatch)
+
+
+def test_the_traced_needle_is_never_longer_than_the_needle():
+    # A bar twice the needle's length: both walks would go on; together they stop at L + slack.
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = (150, 120, 100)
+    a, b = DISH.mm_to_px(np.array([-2 * L / 2 * 0.9, 0.0])), DISH.mm_to_px(np.array([2 * L / 2 * 0.9, 0.0]))
+    bar(img, a, b, W, (60, 60, 60))
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    mid = (a + b) / 2
+    d = (b - a) / np.linalg.norm(b - a)
+    ends = np.stack([mid - 4 * PPM * d, mid + 4 * PPM * d])
+    out, (ta, tb) = trace_ends(img, ends, PPM, W, L, length_slack_mm=0.5)
+    assert np.linalg.norm(out[1] - out[0]) / PPM == pytest.approx(L + 0.5, abs=0.26)
+    assert ta.extension_mm > 0 and tb.extension_mm > 0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    theta=st.floats(-math.pi, math.pi),
+    lost_tip=st.floats(0.0, 10.0),
+    lost_tail=st.floats(0.0, 6.0),
+)
+def test_tracing_recovers_both_ends_of_a_clean_needle(theta, lost_tip, lost_tail):
+    img, tip, tail = scene([1.0, 1.5], theta)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    ends = np.stack([tail + lost_tail * PPM * d, tip - lost_tip * PPM * d])
+    out, _ = trace_ends(img, ends, PPM, W, L)
+    # Never shorter than what was seen, never longer than the needle plus its slack.
+    assert along_mm(out[0], ends[0], -d) >= -1e-9 and along_mm(out[1], ends[1], d) >= -1e-9
+    assert abs(along_mm(out[0], tail, d)) <= 0.3 and abs(along_mm(out[1], tip, d)) <= 0.3
