@@ -75,3 +75,16 @@ def test_servo_run_plot(tmp_path):
 def test_true_runs():
     assert true_runs(np.array([0, 1, 1, 0, 1], bool)) == [(1, 3), (4, 5)]
     assert true_runs(np.zeros(3, bool)) == []
+
+
+def test_the_servo_plot_zooms_to_the_path():
+    from magsuture.metrics.plots import _servo_view
+
+    ref = np.array([[-17.0, -5.0], [5.0, -5.0], [5.0, 1.0]])
+    tip = ref + 0.5
+    (x0, x1), (y0, y1) = _servo_view(ref, tip, 42.5)
+    assert x0 < -17.0 and x1 > 5.5 and y0 < -5.0 and y1 > 1.5  # everything in view
+    assert x1 - x0 == pytest.approx(y1 - y0) and x1 - x0 < 30.0  # square, and far from the 89 mm dish
+    assert _servo_view(np.full((3, 2), np.nan), np.full((3, 2), np.nan), 42.5) == ((-44.625, 44.625), (-44.625, 44.625))
+    (x0, x1), _ = _servo_view(np.zeros((1, 2)), np.zeros((1, 2)), 42.5)
+    assert x1 - x0 == pytest.approx(6.0)  # a point alone: 3 mm either side

@@ -171,6 +171,24 @@ def error_timeline(errors: FrameErrors, path: os.PathLike | str, *, title: str =
     return _save(fig, path)
 
 
+def _servo_view(ref_mm: np.ndarray, tip_mm: np.ndarray, dish_radius_mm: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """A square view (x, y limits, mm) around the path and the tip, so that millimetres show.
+
+    The whole dish when no point is known; never more than the dish.
+    """
+    pts = np.concatenate([np.asarray(ref_mm, float).reshape(-1, 2), np.asarray(tip_mm, float).reshape(-1, 2)])
+    pts = pts[np.isfinite(pts).all(1)]
+    whole = dish_radius_mm * 1.05
+    if not len(pts):
+        return (-whole, whole), (-whole, whole)
+    lo, hi = pts.min(0), pts.max(0)
+    centre = (lo + hi) / 2
+    half = max(float((hi - lo).max()) / 2 * 1.15, 3.0)
+    if half >= whole:
+        return (-whole, whole), (-whole, whole)
+    return (float(centre[0] - half), float(centre[0] + half)), (float(centre[1] - half), float(centre[1] + half))
+
+
 def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_mm: float = 42.5, threshold_mm: float | None = None) -> Path:
     """A servo run: the tip's path against the reference in the dish, and the tip error over time.
 
@@ -182,7 +200,7 @@ def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_
     path : path-like
         PNG to write.
     dish_radius_mm : float
-        Drawn as the dish rim.
+        Drawn as the dish rim (the view shows the path and the tip, zoomed in).
     threshold_mm : float, optional
         The settling threshold, drawn as a line.
     """
@@ -197,9 +215,9 @@ def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_
         first = np.flatnonzero(np.isfinite(tip).all(1))[0]
         ax_xy.plot(*tip[first], "o", color=_OURS, ms=4, label="start")
     ax_xy.set_aspect("equal")
-    lim = dish_radius_mm * 1.05
-    ax_xy.set_xlim(-lim, lim)
-    ax_xy.set_ylim(-lim, lim)
+    (x0, x1), (y0, y1) = _servo_view(ref, tip, dish_radius_mm)
+    ax_xy.set_xlim(x0, x1)
+    ax_xy.set_ylim(y0, y1)
     ax_xy.set_xlabel("x (mm)")
     ax_xy.set_ylabel("y (mm)")
     ax_xy.grid(alpha=0.3)
