@@ -130,3 +130,39 @@ def test_tracing_recovers_both_ends_of_a_clean_needle(theta, lost_tip, lost_tail
     # Never shorter than what was seen, never longer than the needle plus its slack.
     assert along_mm(out[0], ends[0], -d) >= -1e-9 and along_mm(out[1], ends[1], d) >= -1e-9
     assert abs(along_mm(out[0], tail, d)) <= 0.3 and abs(along_mm(out[1], tip, d)) <= 0.3
+
+
+def bevelled_scene(center_mm, theta, bevel_mm=1.8, thread_mm=0.0, background=(150, 120, 100)):
+    """:func:`scene`'s needle with its last ``bevel_mm`` narrowing to a point (a triangle of steel)."""
+    tip, tail = (DISH.mm_to_px(p) for p in needle_endpoints(np.asarray(center_mm, float), theta, L))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    n = np.array([-d[1], d[0]])
+    heel = tip - bevel_mm * PPM * d
+    out = np.empty((1024, 1280, 3), np.uint8)
+    out[:] = background
+    if thread_mm:
+        bar(out, tail - thread_mm * PPM * d, tail, 0.3, (30, 30, 30))
+    bar(out, tail, heel, W, (60, 60, 60))
+    bar(out, tail, heel, 0.45 * W, (105, 110, 110))
+    half = 0.5 * W * PPM
+    tri = np.array([heel + half * n, tip, heel - half * n])
+    cv2.fillPoly(out, [np.round(tri * 16).astype(np.int32)], (80, 82, 84), lineType=cv2.LINE_AA, shift=4)
+    return cv2.GaussianBlur(out, (0, 0), 0.8), tip, tail
+
+
+def test_the_bevel_is_followed_to_the_point_at_the_tip_only():
+    from magsuture.localize.end_trace import extend_tip, trace_taper
+
+    theta = math.radians(15.0)
+    img, tip, tail = bevelled_scene([0.0, 0.0], theta, thread_mm=10.0)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    ends, _ = trace_ends(img, np.stack([tail + 5 * PPM * d, tip - 8 * PPM * d]), PPM, W, L)
+    assert along_mm(ends[1], tip, d) < -1.0  # the profile walk stops at the bevel's heel
+    ext = trace_taper(img, ends[1], d, PPM, W)
+    assert 1.0 < ext <= 2.0
+    out = extend_tip(img, ends, 1, PPM, W, L)
+    assert abs(along_mm(out[1], tip, d)) <= 0.4
+    np.testing.assert_array_equal(out[0], ends[0])
+    # At the tail the thread goes on beyond a bevel's length: not a point.
+    assert trace_taper(img, ends[0], -d, PPM, W) == 0.0
+

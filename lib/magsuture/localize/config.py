@@ -121,6 +121,15 @@ class LocalizerConfig:
         needle's own axis colour (0.5).
     end_trace_max_gap_mm : float
         Stretches up to this long that do not look like the needle are walked over (1 mm).
+    bar_search : bool
+        With an expectation (a closed loop's prior), when the network finds no needle
+        near it, look for the needle's bar in the frame on lines near the expected axis
+        (:mod:`magsuture.localize.bar_search`; not in the paper).
+    bar_search_max_offset_mm, bar_search_max_angle_deg : float
+        How far across the expected axis (3 mm, or the expectation's radius if smaller)
+        and how far turned from it (8 degrees) the lines are searched.
+    bar_search_min_length_mm : float
+        A shorter run of bar is no needle (6 mm).
     debias : bool
         Use the bias map (paper: yes).
     debias_alpha : float
@@ -165,6 +174,10 @@ class LocalizerConfig:
     end_trace_min_contrast: float = 0.5
     end_trace_max_mismatch: float = 0.5
     end_trace_max_gap_mm: float = 1.0
+    bar_search: bool = True
+    bar_search_max_offset_mm: float = 3.0
+    bar_search_max_angle_deg: float = 8.0
+    bar_search_min_length_mm: float = 6.0
     debias: bool = True
     debias_alpha: float = DEFAULT_ALPHA
     debias_threshold: float = DEFAULT_THRESHOLD
@@ -215,6 +228,9 @@ class LocalizerConfig:
             "needle_diameter_mm",
             "n_min_factor",
             "debias_band_widths",
+            "bar_search_max_offset_mm",
+            "bar_search_max_angle_deg",
+            "bar_search_min_length_mm",
         ):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["TracedEnd", "trace_end", "trace_ends"]
+__all__ = ["TracedEnd", "trace_end", "trace_ends", "trace_taper", "extend_tip"]
 
 # The needle's own look is taken 1.5-5 mm inside the end, as in the end check.
 _INSIDE_MM = (-5.0, -1.5)
@@ -265,3 +265,85 @@ def trace_ends(
         give = TracedEnd(end_px=origin + left * float(px_per_mm) * direction, extension_mm=left, mismatch=give.mismatch)
         a, b = (give, keep) if worse_is_a else (keep, give)
     return np.stack([a.end_px, b.end_px]), (a, b)
+
+
+def trace_taper(
+    image: np.ndarray,
+    end_px: np.ndarray,
+    outward_px: np.ndarray,
+    px_per_mm: float,
+    needle_width_mm: float,
+    *,
+    max_mm: float = 2.5,
+    min_contrast: float = 0.35,
+    step_mm: float = 0.25,
+) -> float:
+    """How far the bevelled tip goes on beyond where the needle's full profile stops (mm).
+
+    The bevel narrows the needle to its point over 1.2-2.2 mm, so the profile walk of
+    :func:`trace_end` stops at its heel. Along the axis alone (the best of +-0.2 widths)
+    the point still differs from the background beside it (1.5 widths off): the walk
+    goes on while that contrast is at least ``min_contrast`` of the needle's own, and
+    counts only when it ends within ``max_mm`` (a thread or a shadow goes on; a point
+    does not). Used at the end known to be the tip.
+
+    Parameters
+    ----------
+    image : numpy.ndarray, uint8, shape (H, W, 3) or (H, W)
+    end_px, outward_px : array_like, shape (2,)
+        The traced tip end and the direction out of the needle there (frame pixels).
+    px_per_mm, needle_width_mm : float
+    max_mm, min_contrast, step_mm : float
+
+    Returns
+    -------
+    float
+        The extension, 0 when there is no taper to follow.
+    """
+    img = image if image.ndim == 3 else image[:, :, None]
+    e = np.asarray(end_px, dtype=float)
+    d = np.asarray(outward_px, dtype=float)
+    d = d / max(float(np.hypot(*d)), 1e-12)
+    n = np.array([-d[1], d[0]])
+    w = float(needle_width_mm) * float(px_per_mm)
+    t_in = np.arange(*_INSIDE_MM, step_mm)
+    t_out = np.arange(step_mm, float(max_mm) + step_mm + 1e-9, step_mm)
+    t = np.concatenate([t_in, t_out]) * float(px_per_mm)
+    s = np.array([-0.2, 0.0, 0.2, -1.5, 1.5]) * w
+    colours = _sample(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
+    side = 0.5 * (colours[:, 3] + colours[:, 4])
+    contrast = np.linalg.norm(colours[:, :3] - side[:, None], axis=2).max(axis=1)
+    own = float(np.median(contrast[: len(t_in)]))
+    if own < _MIN_OWN_CONTRAST:
+        return 0.0
+    beyond = contrast[len(t_in) :] / own
+    below = np.flatnonzero(beyond < min_contrast)
+    if not len(below) or t_out[below[0]] > max_mm + 1e-9:
+        return 0.0  # goes on past a bevel's length: not a point
+    return float(t_out[below[0] - 1]) if below[0] > 0 else 0.0
+
+
+def extend_tip(
+    image: np.ndarray,
+    ends_px: np.ndarray,
+    tip_index: int,
+    px_per_mm: float,
+    needle_width_mm: float,
+    needle_length_mm: float,
+    *,
+    length_slack_mm: float = 0.5,
+) -> np.ndarray:
+    """``ends_px`` (2, 2) with the end ``tip_index`` moved out along :func:`trace_taper`'s bevel.
+
+    Never beyond the needle's length plus ``length_slack_mm``.
+    """
+    ends = np.asarray(ends_px, dtype=float).reshape(2, 2).copy()
+    tip, other = ends[tip_index], ends[1 - tip_index]
+    out = tip - other
+    seen_mm = float(np.hypot(*out)) / float(px_per_mm)
+    room = float(needle_length_mm) + float(length_slack_mm) - seen_mm
+    if room <= 0.0:
+        return ends
+    ext = min(trace_taper(image, tip, out, px_per_mm, needle_width_mm), room)
+    ends[tip_index] = tip + ext * float(px_per_mm) * out / max(float(np.hypot(*out)), 1e-12)
+    return ends

@@ -24,13 +24,14 @@ import cv2
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import DishCalibration
+from magsuture.frames import DishCalibration, heading_consistent_with_bits, heading_from_points_mm
+from magsuture.localize.bar_search import search_bar
 from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
-from magsuture.localize.correction import correct_pose
+from magsuture.localize.correction import CenterBasis, correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
-from magsuture.localize.end_trace import trace_ends
+from magsuture.localize.end_trace import extend_tip, trace_ends
 from magsuture.localize.expectation import Expectation, expectation_region, expected_segment_net, near_segment
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
@@ -335,6 +336,12 @@ def analyse_mask(
             max_mismatch=config.end_trace_max_mismatch,
             max_gap_mm=config.end_trace_max_gap_mm,
         )
+        # The tip's bevel narrows out of the profile the walk follows: go on along its axis at
+        # the end the direction bits call the tip (correct_pose decides the same way below).
+        a_mm, b_mm = geometry.dish.px_to_mm(ends_px)
+        theta0 = float(heading_from_points_mm(a_mm, b_mm))
+        tip_i = 1 if abs(math.cos(float(heading_consistent_with_bits(theta0, float(b[0]), float(b[1]))) - theta0) - 1.0) < 1e-9 else 0
+        ends_px = extend_tip(frame_bgr, ends_px, tip_i, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm)
         ends_net = np.asarray(geometry.frame_to_net(ends_px), dtype=float)
     ends_mm = geometry.dish.px_to_mm(ends_px)
     doubtful = (False, False)
@@ -432,10 +439,57 @@ def localize_mask(
 
 
 class _Search(NamedTuple):
-    """Where an expectation lets the localizer look: a pixel region and, optionally, an axis."""
+    """Where an expectation lets the localizer look: a pixel region, optionally an axis, and the expectation."""
 
     region: np.ndarray
     axis: tuple[np.ndarray, float] | None
+    expect: Expectation | None = None
+
+
+def _bar_estimate(
+    frame_bgr: np.ndarray, expect: Expectation, geometry: NetGeometry, config: LocalizerConfig, failed: PoseEstimate
+) -> tuple[PoseEstimate, np.ndarray] | None:
+    """The needle looked for in the frame along the expected axis (:mod:`magsuture.localize.bar_search`).
+
+    Returns the estimate and its visible ends in network pixels, or None. Both ends
+    seen (within 1.5 mm of the needle's length): the midpoint, ``basis`` both. Less:
+    the midpoint of what was seen, flagged ``BOTH_ENDS_HIDDEN_GUESS`` (``basis``
+    guess), for a caller that knows better where along the axis the needle is.
+    The heading is the expected one's sense of the found axis.
+    """
+    dish = geometry.dish
+    tail, tip = expect.segment_mm(config.needle_length_mm)
+    tail_px, tip_px = dish.mm_to_px(np.stack([tail, tip]))
+    found = search_bar(
+        frame_bgr,
+        (tail_px + tip_px) / 2.0,
+        tip_px - tail_px,
+        dish.px_per_mm,
+        config.needle_diameter_mm,
+        config.needle_length_mm,
+        max_offset_mm=min(float(expect.radius_mm), config.bar_search_max_offset_mm),
+        max_angle_deg=min(float(expect.max_angle_deg or 90.0), config.bar_search_max_angle_deg),
+        min_length_mm=config.bar_search_min_length_mm,
+    )
+    if found is None:
+        return None
+    ends_mm = dish.px_to_mm(found.ends_px)
+    theta = float(heading_from_points_mm(ends_mm[0], ends_mm[1]))
+    whole = found.length_mm >= config.needle_length_mm - 1.5
+    why = f"no needle (or a scrap of one) in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
+    estimate = PoseEstimate.from_mm(
+        dish,
+        ends_mm.mean(axis=0),
+        theta,
+        needle_length_mm=config.needle_length_mm,
+        status=Status.OK if whole else Status.BOTH_ENDS_HIDDEN_GUESS,
+        reason=why,
+        bits=failed.bits,
+        seen_ends_px=found.ends_px,
+        basis=CenterBasis.BOTH if whole else CenterBasis.GUESS,
+        timings_ms=failed.timings_ms,
+    )
+    return estimate, np.asarray(geometry.frame_to_net(found.ends_px), dtype=float)
 
 
 class Localizer:
@@ -614,6 +668,20 @@ class Localizer:
             if retry.estimate.detected:
                 note = (retry.estimate.reason + "; " if retry.estimate.reason else "") + "found in the input turned by 90 deg"
                 analysis = replace(retry, estimate=replace(retry.estimate, reason=note))
+        if (
+            self.config.bar_search
+            and search is not None
+            and search.expect is not None
+            and frame_bgr is not None
+            and (analysis.estimate.status in _RETRY_STATUSES or self._seen_mm(analysis.estimate) < self.config.bar_search_min_length_mm)
+        ):
+            # Nothing found, or a scrap of needle (a few millimetres fix neither its axis nor its place).
+            t0 = time.perf_counter()
+            found = _bar_estimate(frame_bgr, search.expect, self.geometry, self.config, analysis.estimate)
+            timings["correction"] = timings.get("correction", 0.0) + (time.perf_counter() - t0) * 1e3
+            if found is not None and self._seen_mm(found[0]) > self._seen_mm(analysis.estimate):
+                estimate, ends_net = found
+                analysis = replace(analysis, estimate=estimate, ends_net=ends_net)
         self.last_analysis = analysis
         raw = analysis.estimate
         for key, value in raw.timings_ms.items():  # added: a region of interest may analyse twice
@@ -623,6 +691,14 @@ class Localizer:
             self.bias.update(analysis.mask, analysis.used_pixels, region=region)
             timings["debias"] += (time.perf_counter() - t3) * 1e3
         return raw
+
+    def _seen_mm(self, estimate: PoseEstimate) -> float:
+        """Length of the needle an estimate saw (mm); 0 without a detection or its ends."""
+        ends = estimate.seen_ends_px
+        if not estimate.detected or ends is None or not np.all(np.isfinite(ends)):
+            return 0.0
+        ends = np.asarray(ends, dtype=float)
+        return float(np.hypot(*(ends[1] - ends[0]))) / float(self.dish.px_per_mm)
 
     def _finish(
         self,
@@ -677,7 +753,7 @@ class Localizer:
         if expect.max_angle_deg is not None:
             tail, tip = expected_segment_net(self.geometry, expect, self.config.needle_length_mm)
             axis = (tip - tail, math.radians(expect.max_angle_deg))
-        return _Search(self.expected_region(expect), axis)
+        return _Search(self.expected_region(expect), axis, expect)
 
     def roi_window(self) -> tuple[slice, slice] | None:
         """Rows and columns (network-input pixels) of the next frame's region of interest, or None.

@@ -1,0 +1,98 @@
+"""Finding the needle in the frame near an expected pose when the network saw nothing."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
+from magsuture.localize import LocalizerConfig, NetGeometry
+from magsuture.localize.bar_search import search_bar
+from magsuture.localize.expectation import Expectation
+from magsuture.localize.pipeline import Localizer
+from magsuture.localize.result import Status
+
+from test_localize_end_trace import bar, bevelled_scene
+
+DISH = DishCalibration((640.0, 512.0), 500.0)
+PPM = DISH.px_per_mm
+L = NEEDLE_LENGTH_MM
+W = NEEDLE_DIAMETER_MM
+
+
+def expected_px(center_mm, theta):
+    tip, tail = needle_endpoints(np.asarray(center_mm, float), theta, L)
+    a, b = DISH.mm_to_px(tail), DISH.mm_to_px(tip)
+    return (a + b) / 2, b - a
+
+
+@pytest.mark.parametrize("theta_deg, off_mm, turn_deg", [(0.0, 0.0, 0.0), (3.0, 2.0, -5.0), (-120.0, -2.5, 6.0), (90.0, 1.0, 3.0)])
+def test_the_needle_is_found_near_where_it_is_expected(theta_deg, off_mm, turn_deg):
+    theta = math.radians(theta_deg)
+    center = np.array([2.0, -3.0])
+    img, tip, tail = bevelled_scene(center, theta, thread_mm=12.0)
+    # The expectation: off across the axis and turned, its centre 3 mm off along it.
+    h = np.array([math.cos(theta), math.sin(theta)])
+    n = np.array([-h[1], h[0]])
+    c_px, h_px = expected_px(center + off_mm * n + 3.0 * h, theta + math.radians(turn_deg))
+    found = search_bar(img, c_px, h_px, PPM, W, L)
+    assert found is not None
+    assert np.linalg.norm(found.ends_px[1] - tip) / PPM < 0.4  # ordered tail -> tip, the bevel followed
+    assert np.linalg.norm(found.ends_px[0] - tail) / PPM < 0.4  # the thread is not the needle
+    assert found.length_mm == pytest.approx(L, abs=0.6)
+    assert found.contrast > 10 * max(found.background, 1.0)
+
+
+def test_a_plate_edge_and_a_thread_are_not_a_needle():
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = (150, 120, 100)
+    c = DISH.mm_to_px(np.array([0.0, 0.0]))
+    img[: int(c[1]), :] = (90, 90, 160)  # a plate whose straight edge runs along the expected axis
+    bar(img, DISH.mm_to_px(np.array([-15.0, -4.0])), DISH.mm_to_px(np.array([15.0, -4.0])), 0.25, (30, 30, 30))  # a thread
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    for y in (0.0, -4.0):
+        c_px, h_px = expected_px([0.0, y], 0.0)
+        assert search_bar(img, c_px, h_px, PPM, W, L, max_offset_mm=1.0) is None
+
+
+def test_nothing_there_nothing_found():
+    rng = np.random.default_rng(1)
+    img = np.clip(rng.normal(128, 6, (1024, 1280, 3)), 0, 255).astype(np.uint8)
+    c_px, h_px = expected_px([0.0, 0.0], 0.4)
+    assert search_bar(img, c_px, h_px, PPM, W, L) is None
+
+
+def test_a_short_bar_is_no_needle():
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = (150, 120, 100)
+    bar(img, DISH.mm_to_px(np.array([-2.0, 0.0])), DISH.mm_to_px(np.array([2.0, 0.0])), W, (60, 60, 60))
+    c_px, h_px = expected_px([0.0, 0.0], 0.0)
+    assert search_bar(img, c_px, h_px, PPM, W, L) is None
+    assert search_bar(img, c_px, h_px, PPM, W, L, min_length_mm=3.0) is not None
+
+
+class BlindNetwork:
+    """A network that marks nothing (and says both ends are visible)."""
+
+    def __call__(self, batch):
+        n, _, s, _ = batch.shape
+        return np.zeros((n, 1, s, s), np.float32), np.tile(np.array([[0.5, 0.5, 0.9, 0.9]], np.float32), (n, 1))
+
+
+def test_the_localizer_falls_back_to_the_frame_only_with_an_expectation():
+    theta = math.radians(4.0)
+    center = np.array([-5.0, 2.0])
+    img, _, _ = bevelled_scene(center, theta)
+    loc = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256), rng=np.random.default_rng(0))
+    blind = loc.process(img, 0, 0.0)
+    assert not blind.raw.detected and blind.raw.status == Status.NO_MASK_PIXELS
+    expect = Expectation(center + np.array([1.0, 0.5]), theta + math.radians(3.0), 5.0, 30.0)
+    seen = loc.process(img, 1, 0.033, expect=expect)
+    assert seen.raw.detected and seen.raw.basis == "both" and "found in the frame" in seen.raw.reason
+    assert np.linalg.norm(seen.raw.center_mm - center) < 0.3
+    assert abs(math.remainder(seen.raw.theta - theta, 2 * math.pi)) < math.radians(0.5)
+    off = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256, bar_search=False), rng=np.random.default_rng(0))
+    assert not off.process(img, 0, 0.0, expect=expect).raw.detected
