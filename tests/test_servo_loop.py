@@ -492,6 +492,31 @@ def test_a_partly_seen_static_look_alike_is_carried_along_only_as_far_as_the_nee
     assert _run(tmp_path, sensor=sensor, safety=unbounded, plant=PlantConfig())[0].code == Status.END_OF_PATH
 
 
+class _LookAlikeWithWrongScraps(_PartialStaticLookAlike):
+    """:class:`_PartialStaticLookAlike`, and twice a second a short view placed from an 'end' 15 mm away."""
+
+    def measure(self, frame, t_s, expect=None):
+        m = super().measure(frame, t_s, expect)
+        if int(round(t_s * 30)) % 15:
+            return m
+        u = np.array([np.cos(m.theta), np.sin(m.theta)])
+        c = m.center_mm - 15.0 * u
+        return Measurement(c, m.theta, True, "", 0.0, np.array([c + 5.0 * u, c + 11.75 * u]), "tip")
+
+
+def test_a_rejected_view_does_not_renew_the_partial_view_carry(tmp_path):
+    # A wrong tip-placed scrap fixes a place along the axis, but the supervisor rejects it as a jump:
+    # it must not reset the 1 mm the model may carry the partial views between them (it did, and in
+    # servo scene D seed 2 the estimate crept on for 26 s ahead of a needle stuck at the tissue).
+    sensor = _LookAlikeWithWrongScraps()
+    sensor.start = None
+    safety = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=1.0)
+    result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=safety, plant=PlantConfig())
+    assert int(Status.REJECTED_JUMP) in log.log["status"].tolist()
+    assert result.code == Status.STALE_LOCALIZATION and result.t_s < 4.0
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
 class _TailOnlyFor(GroundTruthSensor):
     """The true pose, but for a while only 8 mm by the tail are seen (both ends called visible)."""
 

@@ -364,7 +364,8 @@ def run_servo(
                 if demoted is not measurement:
                     # Hidden at the tissue: more than a mask's shortfall missing, the place along the axis is unknown.
                     measurement, slack = demoted, min(slack, safety.occluder_tolerance_mm)
-            if slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack):
+            partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
+            if partial:
                 if t_path0 is None:
                     # At the start the prior is where the needle physically lies (coils off).
                     measurement = contain_in_needle(measurement, acquisition.start_center_mm, 2.0 * half_mm, slack_mm=slack)
@@ -380,8 +381,9 @@ def run_servo(
                                               f"along its axis (limit {safety.max_coast_mm:g} mm): its place along the axis is unknown")
                 else:
                     measurement = missing("only part of the needle seen, and no prediction to place it from")
-            elif measurement.ok:
-                along_blind_mm = 0.0
+            # A view that fixes the needle's place along its axis ends the partial-view carry, but
+            # only once the supervisor trusts it (a wrong tip-placed scrap is a rejected jump).
+            fixes_place = measurement.ok and not partial
             acquiring = False
             if t_path0 is None:
                 step = acquisition.offer(measurement, t)
@@ -394,6 +396,8 @@ def run_servo(
                 else:
                     acquiring = True
             verdict = supervisor.assess(measurement, t, predicted) if not acquiring else None
+            if verdict is not None and verdict.trusted and fixes_place:
+                along_blind_mm = 0.0
             for code, why in verdict.events if verdict is not None else ():
                 event(code, why, t)
             if verdict is not None and pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
