@@ -580,3 +580,24 @@ def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occl
         assert result.code == Status.LOCALIZATION_UNRESPONSIVE
         assert err[-1] > 2.0
     _assert_zeroed_last(log, result.code)
+
+
+class _BothEndsToTheTissue(_StopsAtTheTissue):
+    """Sees the needle up to the band's edge and calls both visible ends its ends (midpoint placed)."""
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        return replace(m, center_mm=np.asarray(m.visible_mm).mean(axis=0), basis="both")
+
+
+def test_a_needle_seen_to_the_tissue_from_its_tail_is_tracked_into_it(tmp_path):
+    # The same slide into the band with both visible ends called ends: knowing the band, the loop places
+    # the needle from its tail (the end away from the tissue) and follows the path into the tissue.
+    path = SuturePath(np.array([[-4.5, 0.0], [1.5, 0.0]]), 1.0)
+    camera, driver, _ = simulated_rig(path, RIG, plant_config=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), rng=np.random.default_rng(0))
+    result = run_servo(path, RIG, source=camera, sensor=_BothEndsToTheTissue(), controller=TipController(RIG, MSX_CONTROL), driver=driver,
+                       log_path=tmp_path / "servo.h5", loop=LoopConfig(settle_s=0.5),
+                       occluders_mm=[np.array([[-2.5, -15.0], [2.5, -15.0], [2.5, 15.0], [-2.5, 15.0]])])
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.2
+    log = read_servo_log(tmp_path / "servo.h5")
+    assert log.log["tip_true_mm"][-2][0] > 1.0  # the tip went 3.5 mm into the band

@@ -204,6 +204,30 @@ def test_a_view_placed_from_an_end_at_the_tissue_becomes_a_partial_view():
     assert distrust_occluded_end(whole, [BAND]) is whole
 
 
+def test_a_view_of_both_ends_with_one_at_the_tissue_is_placed_from_the_other():
+    # Both ends checked by the localizer, the tip side at the band's edge: the needle goes on under the
+    # tissue, and its tail places it.
+    visible = np.array([[-22.0, 0.0], [-2.5, 0.0]])
+    m = Measurement(visible.mean(axis=0), 0.0, True, "", 0.0, visible, "both")
+    out = distrust_occluded_end(m, [BAND])
+    assert out.basis == "tail" and "centre placed from the tail" in out.reason
+    np.testing.assert_allclose(out.center_mm, [-22.0 + 11.75, 0.0])
+    assert not is_partial_view(out)
+    # Named the other way round (the track reversed), the same needle is placed from the same end.
+    back = distrust_occluded_end(m.reversed(), [BAND])
+    assert back.basis == "tip"
+    np.testing.assert_allclose(back.center_mm, out.center_mm, atol=1e-9)
+    # Both ends at tissue: the place along the axis is unknown.
+    two = [BAND, BAND - np.array([21.0, 0.0])]  # a second band at x in [-23.5, -18.5]
+    both = distrust_occluded_end(Measurement(np.array([-11.0, 0.0]), 0.0, True, "", 0.0, np.array([[-19.5, 0.0], [-2.5, 0.0]]), "both"), two)
+    assert both.basis == "guess" and is_partial_view(both)
+    # Away from the tissue, or seen whole, it is left alone.
+    free = Measurement(np.array([-15.0, 0.0]), 0.0, True, "", 0.0, np.array([[-25.0, 0.0], [-5.0, 0.0]]), "both")
+    assert distrust_occluded_end(free, [BAND]) is free
+    whole = Measurement(np.array([-14.0, 0.0]), 0.0, True, "", 0.0, np.array([[-25.5, 0.0], [-2.5, 0.0]]), "both")
+    assert distrust_occluded_end(whole, [BAND]) is whole
+
+
 @pytest.mark.parametrize("case", ["end away from the band", "placed from the free end", "seen whole", "no occluder"])
 def test_other_views_are_left_as_they_are(case):
     m = _placed_from_tip(tip_x=-5.0, seen_from_x=-20.0)

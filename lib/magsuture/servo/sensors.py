@@ -284,6 +284,11 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     taken instead: the localizer did not confirm it (a mask often stops short of the
     tail, where the thread joins it).
 
+    A view the localizer placed from both ends (``basis`` ``both``: it saw and checked
+    both) of which exactly one lies at an occluder is placed from the other, the
+    confirmed end, and the known length (``basis`` ``tail`` or ``tip``): the needle
+    goes on under the tissue. With both ends at occluders it is a partial view.
+
     Parameters
     ----------
     m : Measurement
@@ -299,15 +304,31 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     Measurement
         The partial view (its reason says why), or ``m``.
     """
-    if not m.ok or m.visible_mm is None or not occluders_mm or m.basis not in ("tip", "tail"):
+    if not m.ok or m.visible_mm is None or not occluders_mm or m.basis not in ("tip", "tail", "both"):
         return m
     u = np.array([math.cos(m.theta), math.sin(m.theta)])
     ends = np.asarray(m.visible_mm, dtype=float)  # [tail side, tip side]
     s_tail, s_tip = (ends - np.asarray(m.center_mm, dtype=float)) @ u
     if s_tip - s_tail >= needle_length_mm - tolerance_mm:
         return m
+
+    def at_occluder(end: np.ndarray) -> bool:
+        return min(_distance_outside_mm(end, poly) for poly in occluders_mm) <= tolerance_mm
+
+    if m.basis == "both":
+        hidden = (at_occluder(ends[0]), at_occluder(ends[1]))
+        if not any(hidden):
+            return m
+        if not all(hidden):
+            side, keep = ("tip", "tail") if hidden[1] else ("tail", "tip")
+            half = 0.5 * needle_length_mm
+            center = ends[0] + half * u if keep == "tail" else ends[1] - half * u
+            note = f"the {side} side ends at the tissue, which hides the rest: centre placed from the {keep}"
+            return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
+        note = "both sides end at the tissue, which may hide the rest: its place along the axis is unknown"
+        return replace(m, basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
     placed_from = ends[1] if m.basis == "tip" else ends[0]
-    if min(_distance_outside_mm(placed_from, poly) for poly in occluders_mm) > tolerance_mm:
+    if not at_occluder(placed_from):
         return m
     note = f"the {m.basis} side ends at the tissue, which may hide the rest: its place along the axis is unknown"
     return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
