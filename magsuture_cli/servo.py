@@ -50,7 +50,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--polarity-check/--no-polarity-check", default=True,
               help="Judge which end is the tip from the needle's response to the currents and reverse a swapped track; stop when the localized pose does not respond at all (the paper trusts the network).")
 @click.option("--tissue-occludes/--no-tissue-occludes", default=True,
-              help="A view placed from an end at the tissue (on a rig the path's band; in simulation the scene's plate, C and D) is a partial view: the tissue may hide the rest.")
+              help="An end of the view at the tissue (on a rig the path's band; in simulation the scene's plate, C and D) is where the tissue hides the rest: the needle is placed from its other end (a partial view when both ends are at tissue).")
 @click.option("--record-video", type=click.Path(dir_okay=False), default=None,
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=int, default=1, show_default=True, help="With --record-video: keep one frame in this many.")

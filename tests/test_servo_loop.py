@@ -561,10 +561,10 @@ class _StopsAtTheTissue(GroundTruthSensor):
 
 @pytest.mark.parametrize("occluded", [True, False], ids=["band known", "band unknown"])
 def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occluded):
-    # The tip starts 2 mm short of the band and the path takes it 4 mm in. Knowing the band, the loop treats
-    # the view as partial once more than 1.5 mm is hidden: carried by the model for 1 mm, then stopped as
-    # unseen, the true tip within that 1.5 mm of the reference. Not knowing it, the loop holds the needle at the edge, pushes it on, and stops only when
-    # the stillness check sees a needle that does not move with the currents, the tip further off.
+    # The tip starts 2 mm short of the band and the path takes it 4 mm in, while the localizer takes the
+    # band's edge for the tip. Knowing the band, the loop places the needle from its tail instead and
+    # follows the path into the tissue. Not knowing it, the loop holds the needle at the edge, pushes it
+    # on, and stops only when the stillness check sees a needle that does not move with the currents.
     path = SuturePath(np.array([[-4.5, 0.0], [1.5, 0.0]]), 1.0)
     camera, driver, _ = simulated_rig(path, RIG, plant_config=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), rng=np.random.default_rng(0))
     result = run_servo(path, RIG, source=camera, sensor=_StopsAtTheTissue(), controller=TipController(RIG, MSX_CONTROL), driver=driver,
@@ -573,9 +573,8 @@ def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occl
     log = read_servo_log(tmp_path / "servo.h5")
     err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
     if occluded:
-        # Held at the edge only until 1.5 mm (the tolerance) went unseen.
-        assert result.code == Status.STALE_LOCALIZATION and "only part of the needle seen" in result.reason
-        assert err[-1] < 1.5
+        assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.2
+        assert log.log["tip_true_mm"][-2][0] > 1.0
     else:
         assert result.code == Status.LOCALIZATION_UNRESPONSIVE
         assert err[-1] > 2.0

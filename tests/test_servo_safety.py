@@ -190,16 +190,17 @@ def _placed_from_tip(tip_x, seen_from_x, length=23.5):
     return Measurement(np.array([edge - length / 2, 0.0]), 0.0, True, "centre placed from the tip", 0.0, visible, "tip")
 
 
-def test_a_view_placed_from_an_end_at_the_tissue_becomes_a_partial_view():
+def test_a_view_placed_from_an_end_at_the_tissue_is_placed_from_its_other_end():
     m = _placed_from_tip(tip_x=0.5, seen_from_x=-20.0)
     out = distrust_occluded_end(m, [BAND])
-    assert out.basis == "guess" and "ends at the tissue" in out.reason
-    np.testing.assert_allclose(out.center_mm, [(-20.0 - 2.5) / 2, 0.0])
-    assert is_partial_view(out)  # the loop now places it along the axis from its prior
-    # At the tissue 2 mm short of the needle is a partial view (the tolerance, 1.5 mm, is the slack there);
+    assert out.basis == "tail" and "ends at the tissue" in out.reason and "had not confirmed the tail" in out.reason
+    np.testing.assert_allclose(out.center_mm, [-20.0 + 11.75, 0.0])
+    assert not is_partial_view(out)
+    # At the tissue 2 mm short of the needle the edge is not the tip (the tolerance, 1.5 mm);
     # 1 mm short is a needle seen whole, its mask a little short.
     short = distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-24.0), [BAND])
-    assert short.basis == "guess" and is_partial_view(short, slack_mm=1.5) and not is_partial_view(short)
+    assert short.basis == "tail"
+    np.testing.assert_allclose(short.center_mm, [-24.0 + 11.75, 0.0])
     whole = _placed_from_tip(tip_x=0.5, seen_from_x=-25.0)
     assert distrust_occluded_end(whole, [BAND]) is whole
 

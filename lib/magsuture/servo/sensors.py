@@ -274,20 +274,18 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     ends at the tissue's edge. That end is where the view stops, not a needle end,
     though it looks like one: a localizer that places the centre from it holds the
     needle at the tissue's edge while it slides in (the supervisor then sees a
-    needle that does not move with the currents). When the measurement was placed
-    from one end (``basis`` ``tip`` or ``tail``) and that end lies within
-    ``tolerance_mm`` of (or inside) an occluder while the view is shorter than the
-    needle by more than ``tolerance_mm`` too (a mask falls that short of a needle seen
-    whole), the centre goes back to the visible part's midpoint and the basis to
-    ``guess``: a partial view, whose place along the axis the loop takes from its
-    prior (:func:`contain_in_needle`, with ``tolerance_mm`` as the slack). The other end is not
-    taken instead: the localizer did not confirm it (a mask often stops short of the
-    tail, where the thread joins it).
-
-    A view the localizer placed from both ends (``basis`` ``both``: it saw and checked
-    both) of which exactly one lies at an occluder is placed from the other, the
-    confirmed end, and the known length (``basis`` ``tail`` or ``tip``): the needle
-    goes on under the tissue. With both ends at occluders it is a partial view.
+    needle that does not move with the currents). So an end within ``tolerance_mm``
+    of (or inside) an occluder is never placed from while the view is shorter than
+    the needle by more than ``tolerance_mm`` (a mask falls that short of a needle seen
+    whole). The view is placed from its other end and the known length instead
+    (``basis`` ``tail`` or ``tip``), the end away from the tissue: the one end the
+    frame shows. When the localizer had placed it from the end at the tissue, it had
+    not confirmed that other end (the end check saw the bar go on beyond it: a thread
+    leaving the tail in line, a film of blood); the reason says so, and the
+    supervisor's jump and stillness checks still judge the result. With both ends at
+    occluders the place along the axis is unknown: the centre goes to the visible
+    part's midpoint and the basis to ``guess``, a partial view whose place the loop
+    takes from its prior (:func:`contain_in_needle`, with ``tolerance_mm`` as the slack).
 
     Parameters
     ----------
@@ -302,7 +300,8 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     Returns
     -------
     Measurement
-        The partial view (its reason says why), or ``m``.
+        Placed from the end away from the tissue, or a partial view (its reason says
+        which and why), or ``m``.
     """
     if not m.ok or m.visible_mm is None or not occluders_mm or m.basis not in ("tip", "tail", "both"):
         return m
@@ -315,20 +314,16 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     def at_occluder(end: np.ndarray) -> bool:
         return min(_distance_outside_mm(end, poly) for poly in occluders_mm) <= tolerance_mm
 
-    if m.basis == "both":
-        hidden = (at_occluder(ends[0]), at_occluder(ends[1]))
-        if not any(hidden):
-            return m
-        if not all(hidden):
-            side, keep = ("tip", "tail") if hidden[1] else ("tail", "tip")
-            half = 0.5 * needle_length_mm
-            center = ends[0] + half * u if keep == "tail" else ends[1] - half * u
-            note = f"the {side} side ends at the tissue, which hides the rest: centre placed from the {keep}"
-            return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
-        note = "both sides end at the tissue, which may hide the rest: its place along the axis is unknown"
-        return replace(m, basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
-    placed_from = ends[1] if m.basis == "tip" else ends[0]
-    if not at_occluder(placed_from):
+    hidden = (at_occluder(ends[0]), at_occluder(ends[1]))  # tail side, tip side
+    placed_from = {"tail": (0,), "tip": (1,), "both": (0, 1)}[m.basis]
+    if not any(hidden[i] for i in placed_from):
         return m
-    note = f"the {m.basis} side ends at the tissue, which may hide the rest: its place along the axis is unknown"
-    return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
+    if all(hidden):
+        note = "both sides end at the tissue, which may hide the rest: its place along the axis is unknown"
+        return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
+    side, keep = ("tip", "tail") if hidden[1] else ("tail", "tip")
+    half = 0.5 * needle_length_mm
+    center = ends[0] + half * u if keep == "tail" else ends[1] - half * u
+    unconfirmed = "" if m.basis == "both" else f" (the localizer had not confirmed the {keep}'s end)"
+    note = f"the {side} side ends at the tissue, which hides the rest: centre placed from the {keep}{unconfirmed}"
+    return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
