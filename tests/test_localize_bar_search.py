@@ -96,3 +96,16 @@ def test_the_localizer_falls_back_to_the_frame_only_with_an_expectation():
     assert abs(math.remainder(seen.raw.theta - theta, 2 * math.pi)) < math.radians(0.5)
     off = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256, bar_search=False), rng=np.random.default_rng(0))
     assert not off.process(img, 0, 0.0, expect=expect).raw.detected
+
+
+def test_a_needle_partly_under_a_plate_is_found_to_the_plate_and_called_seen_to_both_ends():
+    theta = 0.0
+    center = np.array([0.0, 0.0])
+    img, tip, tail = bevelled_scene(center, theta)
+    edge_x = int(round(DISH.mm_to_px(np.array([4.0, 0.0]))[0]))
+    img[:, edge_x:] = (120, 140, 190)  # a tissue plate over the last 7.75 mm
+    loc = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256), rng=np.random.default_rng(0))
+    seen = loc.process(img, 0, 0.0, expect=Expectation(center, theta, 5.0, 30.0)).raw
+    assert seen.detected and seen.status == Status.OK and seen.basis == "both"
+    ends = DISH.px_to_mm(seen.seen_ends_px)
+    assert abs(ends[0][0] - (-L / 2)) < 0.4 and abs(ends[1][0] - 4.0) < 0.4  # the tail, and the plate's edge

@@ -451,11 +451,11 @@ def _bar_estimate(
 ) -> tuple[PoseEstimate, np.ndarray] | None:
     """The needle looked for in the frame along the expected axis (:mod:`magsuture.localize.bar_search`).
 
-    Returns the estimate and its visible ends in network pixels, or None. Both ends
-    seen (within 1.5 mm of the needle's length): the midpoint, ``basis`` both. Less:
-    the midpoint of what was seen, flagged ``BOTH_ENDS_HIDDEN_GUESS`` (``basis``
-    guess), for a caller that knows better where along the axis the needle is.
-    The heading is the expected one's sense of the found axis.
+    Returns the estimate and its visible ends in network pixels, or None. The centre is
+    the midpoint of the bar's two ends, ``basis`` both, as for a mask seen to both its
+    ends: shorter than the needle, it is a partial view to a caller that knows more
+    (the loop places it from its prediction, or from the end away from the tissue when
+    the other lies at it). The heading is the expected one's sense of the found axis.
     """
     dish = geometry.dish
     tail, tip = expect.segment_mm(config.needle_length_mm)
@@ -475,18 +475,17 @@ def _bar_estimate(
         return None
     ends_mm = dish.px_to_mm(found.ends_px)
     theta = float(heading_from_points_mm(ends_mm[0], ends_mm[1]))
-    whole = found.length_mm >= config.needle_length_mm - 1.5
     why = f"no needle (or a scrap of one) in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
     estimate = PoseEstimate.from_mm(
         dish,
         ends_mm.mean(axis=0),
         theta,
         needle_length_mm=config.needle_length_mm,
-        status=Status.OK if whole else Status.BOTH_ENDS_HIDDEN_GUESS,
+        status=Status.OK,
         reason=why,
         bits=failed.bits,
         seen_ends_px=found.ends_px,
-        basis=CenterBasis.BOTH if whole else CenterBasis.GUESS,
+        basis=CenterBasis.BOTH,
         timings_ms=failed.timings_ms,
     )
     return estimate, np.asarray(geometry.frame_to_net(found.ends_px), dtype=float)
