@@ -600,3 +600,25 @@ def test_a_needle_seen_to_the_tissue_from_its_tail_is_tracked_into_it(tmp_path):
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.2
     log = read_servo_log(tmp_path / "servo.h5")
     assert log.log["tip_true_mm"][-2][0] > 1.0  # the tip went 3.5 mm into the band
+
+
+class _FibreBeyondTheTail(GroundTruthSensor):
+    """The needle seen whole, and a still fibre in line behind it: the view runs from the fibre's end to the tip."""
+
+    def measure(self, frame, t_s, expect=None):
+        m = super().measure(frame, t_s)
+        u = np.array([math.cos(m.theta), math.sin(m.theta)])
+        tip = m.center_mm + 11.75 * u
+        fibre_end = np.array([-5.5 - 23.5 - 3.0, 0.0])  # 3 mm behind the tail's start position, fixed in the dish
+        seen = np.array([fibre_end, tip])
+        return Measurement(seen.mean(axis=0), m.theta, True, "", 0.0, seen, "both")
+
+
+def test_a_still_fibre_in_line_behind_the_needle_does_not_hold_it(tmp_path):
+    # The view grows from 26.5 mm as the needle slides away from the fibre: its midpoint lags by half the
+    # fibre. Placed from the end the prediction agrees with (the tip), the loop follows the path.
+    path = SuturePath(np.array([[-5.5, 0.0], [-1.5, 0.0]]), 1.0)
+    camera, driver, _ = simulated_rig(path, RIG, plant_config=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), rng=np.random.default_rng(0))
+    result = run_servo(path, RIG, source=camera, sensor=_FibreBeyondTheTail(), controller=TipController(RIG, MSX_CONTROL), driver=driver,
+                       log_path=tmp_path / "servo.h5", loop=LoopConfig(settle_s=0.5))
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.2

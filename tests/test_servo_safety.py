@@ -150,6 +150,25 @@ def test_a_partial_view_is_placed_from_the_prior_within_what_it_shows():
     assert not contain_in_needle(missing("no needle"), true_center, L).ok
 
 
+def test_a_view_longer_than_the_needle_holds_it_where_it_fits():
+    L = 23.5
+    true_center = np.array([3.0, -2.0])
+    u = np.array([math.cos(0.4), math.sin(0.4)])
+    # The needle plus 4 mm of a fibre in line beyond its tail: the midpoint is 2 mm short.
+    m = _partial(-L / 2 - 4.0, L / 2)
+    assert is_partial_view(m)
+    # A prior far ahead (or behind) is held where the needle still fits inside the view.
+    ahead = contain_in_needle(m, true_center + 10.0 * u, L)
+    np.testing.assert_allclose(ahead.center_mm, true_center, atol=1e-9)
+    behind = contain_in_needle(m, true_center - 10.0 * u, L)
+    np.testing.assert_allclose(behind.center_mm, true_center - 4.0 * u, atol=1e-9)
+    inside = contain_in_needle(m, true_center - 1.0 * u, L)
+    np.testing.assert_allclose(inside.center_mm, true_center - 1.0 * u, atol=1e-9)
+    # Up to 1.5 mm over is a needle seen whole (a mask a little long).
+    whole = _partial(-L / 2 - 1.4, L / 2)
+    assert not is_partial_view(whole) and contain_in_needle(whole, true_center + 5 * u, L) is whole
+
+
 def test_rejected_measurements_that_agree_with_each_other_re_seed_the_track():
     s = SafetySupervisor(RIG, SafetyConfig(reseed_frames=5))
     s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
@@ -255,3 +274,23 @@ def test_a_reversed_measurement_is_the_same_needle_named_the_other_way_round():
     assert back.theta == pytest.approx(m.theta) and back.basis == "tip"
     np.testing.assert_array_equal(back.visible_mm, m.visible_mm)
     assert missing("blood").reversed().reason == "blood"
+
+
+def test_a_view_longer_than_the_needle_is_placed_from_the_end_the_prediction_agrees_with():
+    from magsuture.servo.sensors import place_long_view
+
+    L = 23.5
+    true_center = np.array([3.0, -2.0])
+    u = np.array([math.cos(0.4), math.sin(0.4)])
+    m = _partial(-L / 2 - 5.0, L / 2)  # a fibre 5 mm in line beyond the tail
+    got = place_long_view(m, true_center + 1.0 * u, L)  # the prediction 1 mm off
+    assert got.basis == "tip" and "longer than the needle: placed from the tip" in got.reason
+    np.testing.assert_allclose(got.center_mm, true_center, atol=1e-9)
+    assert not is_partial_view(got)
+    m = _partial(-L / 2, L / 2 + 5.0)  # ... or beyond the tip
+    got = place_long_view(m, true_center - 1.0 * u, L)
+    assert got.basis == "tail"
+    np.testing.assert_allclose(got.center_mm, true_center, atol=1e-9)
+    # A view of about the needle's length, a short one, or one placed from an end: as they are.
+    for same in (_partial(-L / 2 - 1.0, L / 2), _partial(-5.0, 5.0), _partial(-L / 2 - 5.0, L / 2, basis="tip")):
+        assert place_long_view(same, true_center, L) is same

@@ -61,7 +61,7 @@ from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
-from magsuture.servo.sensors import contain_in_needle, distrust_occluded_end, is_partial_view, missing
+from magsuture.servo.sensors import contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_long_view
 from magsuture.servo.stillness import StillnessCheck
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
@@ -364,6 +364,10 @@ def run_servo(
                 if demoted is not measurement:
                     # Hidden at the tissue: more than a mask's shortfall missing, the place along the axis is unknown.
                     measurement, slack = demoted, min(slack, safety.occluder_tolerance_mm)
+            prior = acquisition.start_center_mm if t_path0 is None else (None if predicted is None else predicted[0])
+            if slack is not None and prior is not None:
+                # Longer than the needle: something in line with one end; the end where the prior puts one is the needle's.
+                measurement = place_long_view(measurement, prior, 2.0 * half_mm)
             partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
             if partial:
                 if t_path0 is None:

@@ -21,7 +21,17 @@ import numpy as np
 from magsuture.errors import InputError
 from magsuture.frames import NEEDLE_LENGTH_MM, wrap_angle
 
-__all__ = ["Measurement", "PoseSensor", "GroundTruthSensor", "LocalizerSensor", "missing", "is_partial_view", "contain_in_needle", "distrust_occluded_end"]
+__all__ = [
+    "Measurement",
+    "PoseSensor",
+    "GroundTruthSensor",
+    "LocalizerSensor",
+    "missing",
+    "is_partial_view",
+    "contain_in_needle",
+    "place_long_view",
+    "distrust_occluded_end",
+]
 
 
 @dataclass(frozen=True)
@@ -210,14 +220,64 @@ def _seen_span(m: Measurement) -> tuple[float, float] | None:
     return float(s.min()), float(s.max())
 
 
-def is_partial_view(m: Measurement, needle_length_mm: float = NEEDLE_LENGTH_MM, *, slack_mm: float = 3.0) -> bool:
-    """Whether ``m`` saw at most ``needle_length_mm - slack_mm`` of the needle without knowing which part.
+# A view longer than the needle by more than this has something in line with it (a thread
+# or a fibre beyond an end; a traced needle is at most 0.5 mm over, a mask ~1 mm).
+LONG_SLACK_MM = 1.5
 
-    Such a measurement fixes the needle's axis (across it and in heading) but not its
-    position along it (``basis`` ``both`` or ``guess``: the centre is the visible part's midpoint).
+
+def _whole(span: tuple[float, float], needle_length_mm: float, slack_mm: float) -> bool:
+    length = span[1] - span[0]
+    return needle_length_mm - slack_mm <= length <= needle_length_mm + LONG_SLACK_MM
+
+
+def is_partial_view(m: Measurement, needle_length_mm: float = NEEDLE_LENGTH_MM, *, slack_mm: float = 3.0) -> bool:
+    """Whether ``m``'s midpoint does not place the needle along its axis.
+
+    True when it saw less than ``needle_length_mm - slack_mm`` of the needle without
+    knowing which part, or more than the needle by :data:`LONG_SLACK_MM` (a look-alike in
+    line with one end, which end unknown). Such a measurement fixes the needle's axis
+    (across it and in heading) but not its position along it (``basis`` ``both`` or
+    ``guess``: the centre is the visible part's midpoint).
     """
     span = _seen_span(m)
-    return span is not None and span[1] - span[0] < needle_length_mm - slack_mm
+    return span is not None and not _whole(span, needle_length_mm, slack_mm)
+
+
+def place_long_view(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM) -> Measurement:
+    """Place a view longer than the needle from its end that agrees with a prior.
+
+    A midpoint-placed view more than :data:`LONG_SLACK_MM` longer than the needle has
+    something in line with one of its ends (a fibre beyond the tail, a thread, a blood
+    streak past the tip); its midpoint is off by half of that. The prior (the dipole
+    model's prediction) says where the needle's two ends should be along the measured
+    axis: the visible end nearer its predicted place is the needle's, the other goes on
+    along the look-alike. The centre is placed from that end and the known length
+    (``basis`` ``tail`` or ``tip``). Any other measurement is returned as it is.
+
+    Parameters
+    ----------
+    m : Measurement
+    prior_center_mm : numpy.ndarray, shape (2,)
+    needle_length_mm : float
+
+    Returns
+    -------
+    Measurement
+    """
+    span = _seen_span(m)
+    if span is None or span[1] - span[0] <= needle_length_mm + LONG_SLACK_MM:
+        return m
+    lo_seen, hi_seen = span
+    u = np.array([math.cos(m.theta), math.sin(m.theta)])
+    c = np.asarray(m.center_mm, dtype=float)
+    half = 0.5 * needle_length_mm
+    prior = float((np.asarray(prior_center_mm, dtype=float) - c) @ u)
+    from_tip = abs(hi_seen - (prior + half)) < abs(lo_seen - (prior - half))
+    center = c + (hi_seen - half) * u if from_tip else c + (lo_seen + half) * u
+    keep, other = ("tip", "tail") if from_tip else ("tail", "tip")
+    note = (f"{hi_seen - lo_seen:.1f} mm seen, longer than the needle: placed from the {keep}, which agrees with the "
+            f"prediction (something lies in line beyond the {other})")
+    return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
 
 
 def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
@@ -230,8 +290,10 @@ def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length
     visible part must lie within the needle, which bounds the centre to an
     interval along the measured axis; the prior (the pose the dipole model
     predicts, or the path's start pose) picks the point of that interval nearest
-    to it. Across the axis and in heading the measurement is kept. A needle seen
-    within ``slack_mm`` of its length, or placed from a known end, is returned as it is.
+    to it. A view longer than the needle (a look-alike in line with one end) holds
+    the needle: the centre lies where the needle fits inside it. Across the axis and
+    in heading the measurement is kept. A needle seen within ``slack_mm`` of its length
+    (and at most :data:`LONG_SLACK_MM` over it), or placed from a known end, is returned as it is.
 
     Parameters
     ----------
@@ -246,13 +308,15 @@ def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length
         With the centre moved along the axis (its reason says by how much), or ``m``.
     """
     span = _seen_span(m)
-    if span is None or span[1] - span[0] >= needle_length_mm - slack_mm:
+    if span is None or _whole(span, needle_length_mm, slack_mm):
         return m
     lo_seen, hi_seen = span
     u = np.array([math.cos(m.theta), math.sin(m.theta)])
     c = np.asarray(m.center_mm, dtype=float)
     half = 0.5 * needle_length_mm
-    shift = float(np.clip((np.asarray(prior_center_mm, dtype=float) - c) @ u, hi_seen - half, lo_seen + half))
+    # Shorter than the needle: the needle covers the view; longer: the view covers the needle.
+    lo, hi = sorted((hi_seen - half, lo_seen + half))
+    shift = float(np.clip((np.asarray(prior_center_mm, dtype=float) - c) @ u, lo, hi))
     if shift == 0.0:
         return m
     note = f"{hi_seen - lo_seen:.1f} mm of the needle seen: centre moved {shift:+.1f} mm along it toward the prior"
