@@ -222,6 +222,10 @@ def test_a_view_placed_from_an_end_at_the_tissue_is_placed_from_its_other_end():
     np.testing.assert_allclose(short.center_mm, [-24.0 + 11.75, 0.0])
     whole = _placed_from_tip(tip_x=0.5, seen_from_x=-25.0)
     assert distrust_occluded_end(whole, [BAND]) is whole
+    # A scrap at the tissue (6 mm seen, more than 8 mm hidden): its other end may be where the mask gave up.
+    scrap = distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-8.5), [BAND])
+    assert scrap.basis == "guess" and is_partial_view(scrap) and "6.0 mm seen" in scrap.reason
+    np.testing.assert_allclose(scrap.center_mm, [(-8.5 - 2.5) / 2, 0.0])
 
 
 def test_a_view_of_both_ends_with_one_at_the_tissue_is_placed_from_the_other():
@@ -241,6 +245,9 @@ def test_a_view_of_both_ends_with_one_at_the_tissue_is_placed_from_the_other():
     two = [BAND, BAND - np.array([21.0, 0.0])]  # a second band at x in [-23.5, -18.5]
     both = distrust_occluded_end(Measurement(np.array([-11.0, 0.0]), 0.0, True, "", 0.0, np.array([[-19.5, 0.0], [-2.5, 0.0]]), "both"), two)
     assert both.basis == "guess" and is_partial_view(both)
+    # A 6 mm scrap of both ends at the tissue: the other end is where the mask gave up, not the tail.
+    scrap = distrust_occluded_end(Measurement(np.array([-5.5, 0.0]), 0.0, True, "", 0.0, np.array([[-8.5, 0.0], [-2.5, 0.0]]), "both"), [BAND])
+    assert scrap.basis == "guess" and is_partial_view(scrap)
     # Away from the tissue, or seen whole, it is left alone.
     free = Measurement(np.array([-15.0, 0.0]), 0.0, True, "", 0.0, np.array([[-25.0, 0.0], [-5.0, 0.0]]), "both")
     assert distrust_occluded_end(free, [BAND]) is free

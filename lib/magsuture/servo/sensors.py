@@ -331,7 +331,7 @@ def _distance_outside_mm(point: np.ndarray, polygon_mm: np.ndarray) -> float:
 
 
 def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle_length_mm: float = NEEDLE_LENGTH_MM, *,
-                          tolerance_mm: float = 1.5) -> Measurement:
+                          tolerance_mm: float = 1.5, max_hidden_mm: float = 8.0) -> Measurement:
     """Do not place a partly seen needle from an end that lies at a known occluder.
 
     The suture's tissue hides the part of the needle inside it, and the part seen
@@ -346,10 +346,13 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     frame shows. When the localizer had placed it from the end at the tissue, it had
     not confirmed that other end (the end check saw the bar go on beyond it: a thread
     leaving the tail in line, a film of blood); the reason says so, and the
-    supervisor's jump and stillness checks still judge the result. With both ends at
-    occluders the place along the axis is unknown: the centre goes to the visible
-    part's midpoint and the basis to ``guess``, a partial view whose place the loop
-    takes from its prior (:func:`contain_in_needle`, with ``tolerance_mm`` as the slack).
+    supervisor's jump and stillness checks still judge the result. Only a view at
+    most ``max_hidden_mm`` shorter than the needle is placed so: the end of a shorter
+    one is as likely where the mask gave up (under blood) as the needle's end. Such a
+    view, and one with both ends at occluders, does not fix the place along the axis:
+    the centre goes to the visible part's midpoint and the basis to ``guess``, a
+    partial view whose place the loop takes from its prior (:func:`contain_in_needle`,
+    with ``tolerance_mm`` as the slack).
 
     Parameters
     ----------
@@ -360,6 +363,9 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     tolerance_mm : float
         How near the occluder an end counts as at it, and how much shorter than the
         needle a view there may be and still count as whole.
+    max_hidden_mm : float
+        The most of the needle the tissue may hide for the other end to place it (8 mm,
+        the localizer's own bound for placing from one end).
 
     Returns
     -------
@@ -382,8 +388,9 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     placed_from = {"tail": (0,), "tip": (1,), "both": (0, 1)}[m.basis]
     if not any(hidden[i] for i in placed_from):
         return m
-    if all(hidden):
-        note = "both sides end at the tissue, which may hide the rest: its place along the axis is unknown"
+    if all(hidden) or s_tip - s_tail < needle_length_mm - max_hidden_mm:
+        which = "both sides end" if all(hidden) else f"{s_tip - s_tail:.1f} mm seen, its {'tip' if hidden[1] else 'tail'} side ending"
+        note = f"{which} at the tissue, which may hide the rest: its place along the axis is unknown"
         return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
     side, keep = ("tip", "tail") if hidden[1] else ("tail", "tip")
     half = 0.5 * needle_length_mm
