@@ -14,8 +14,13 @@ One tick at time ``t`` (seconds since the loop started):
    last trusted pose; the polarity monitor compares the observed move with the one the
    currents should have caused and reverses the track when tip and tail are swapped, and the
    stillness check (:mod:`magsuture.servo.stillness`) stops a localized needle that does not
-   slide as far as the currents certainly slide one (a look-alike); a view placed from an end
-   at a known occluder (the tissue) is taken as a partial view;
+   slide as far as the currents certainly slide one (a look-alike). Before that the view is
+   judged along its axis: an end at a known occluder (the tissue) is where the tissue hides the
+   rest, so the view is placed from its other end (or, shorter than the needle by more than
+   8 mm or with both ends at tissue, taken as a partial view); a view longer than the needle is
+   placed from the end the prediction agrees with; a partial view is placed from the
+   prediction, for at most ``max_coast_mm`` of predicted travel since a trusted view fixed the
+   needle's place;
 3. ``control``:  ``currents = controller.step(pose, reference(t), dt)``, then the tracking and
    command checks;
 4. ``driver``:   ``set_currents`` and ``read_currents`` (each bounded by a timeout), the read-back check;
