@@ -129,23 +129,25 @@ def _bar_beyond(
     if own < _MIN_OWN_CONTRAST:
         return None
     out, out_side = colours[n_in:, :n_across], side[n_in:]
+    # Every step's profile mismatch and contrast about every possible middle, at once:
+    # windows (steps, middles, C, 2*_HALF+1) of the across-samples.
+    win = np.lib.stride_tricks.sliding_window_view(out, 2 * _HALF + 1, axis=1)
+    miss_all = np.linalg.norm(win - own_profile.T[None, None], axis=2).mean(axis=-1) / own  # (steps, middles)
+    contrast_all = np.linalg.norm(win - out_side[:, None, :, None], axis=2).mean(axis=-1) / own
     contrast = np.empty(len(t_out))
     mismatch = np.empty(len(t_out))
+    middle = centre - _HALF  # index into the middles axis
+    top = n_across - 2 * _HALF - 1
     for k in range(len(t_out)):
         # The whole profile, not the axis alone, must match: a thread is narrower than the
         # needle, and where its dark line blends with the background it matches the
         # colour of a grey needle's axis but not its width. The followed line may move
         # by 0.2 widths a step (a line tilted by a degree is 0.3 mm off after 15 mm).
-        best = (np.inf, centre)
-        for c in range(max(centre - _DRIFT, _HALF), min(centre + _DRIFT, n_across - 1 - _HALF) + 1):
-            window = out[k, c - _HALF : c + _HALF + 1]
-            miss = float(np.mean(np.linalg.norm(window - own_profile, axis=1))) / own
-            if miss < best[0]:
-                best = (miss, c)
-        mismatch[k], c = best
-        contrast[k] = float(np.mean(np.linalg.norm(out[k, c - _HALF : c + _HALF + 1] - out_side[k], axis=1))) / own
+        lo, hi = max(middle - _DRIFT, 0), min(middle + _DRIFT, top)
+        j = lo + int(np.argmin(miss_all[k, lo : hi + 1]))
+        mismatch[k], contrast[k] = miss_all[k, j], contrast_all[k, j]
         if contrast[k] >= min_contrast and mismatch[k] <= max_mismatch:
-            centre = c
+            middle = j
     return contrast, mismatch
 
 
