@@ -222,7 +222,11 @@ def test_a_view_placed_from_an_end_at_the_tissue_is_placed_from_its_other_end():
     np.testing.assert_allclose(short.center_mm, [-24.0 + 11.75, 0.0])
     whole = _placed_from_tip(tip_x=0.5, seen_from_x=-25.0)
     assert distrust_occluded_end(whole, [BAND]) is whole
-    # A scrap at the tissue (6 mm seen, more than 8 mm hidden): its other end may be where the mask gave up.
+    # Crossing the band with its tip out beyond it, 9 mm unseen: still placed from the tail; 12 mm unseen is not.
+    crossing = distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-17.0), [BAND])
+    assert crossing.basis == "tail"
+    assert distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-14.0), [BAND]).basis == "guess"
+    # A scrap at the tissue (6 mm seen, 17.5 mm unseen): its other end may be where the mask gave up.
     scrap = distrust_occluded_end(_placed_from_tip(tip_x=0.5, seen_from_x=-8.5), [BAND])
     assert scrap.basis == "guess" and is_partial_view(scrap) and "6.0 mm seen" in scrap.reason
     np.testing.assert_allclose(scrap.center_mm, [(-8.5 - 2.5) / 2, 0.0])

@@ -331,7 +331,7 @@ def _distance_outside_mm(point: np.ndarray, polygon_mm: np.ndarray) -> float:
 
 
 def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle_length_mm: float = NEEDLE_LENGTH_MM, *,
-                          tolerance_mm: float = 1.5, max_hidden_mm: float = 8.0) -> Measurement:
+                          tolerance_mm: float = 1.5, max_hidden_mm: float = 10.0) -> Measurement:
     """Do not place a partly seen needle from an end that lies at a known occluder.
 
     The suture's tissue hides the part of the needle inside it, and the part seen
@@ -364,8 +364,9 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
         How near the occluder an end counts as at it, and how much shorter than the
         needle a view there may be and still count as whole.
     max_hidden_mm : float
-        The most of the needle the tissue may hide for the other end to place it (8 mm,
-        the localizer's own bound for placing from one end).
+        The most of the needle that may be unseen for the other end to place it (10 mm:
+        a 5 mm band crossed at 20 degrees hides 5.3 mm, and a localizer that follows one
+        segment leaves out the few millimetres of tip already out on the band's far side).
 
     Returns
     -------
