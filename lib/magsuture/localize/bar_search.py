@@ -27,10 +27,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from magsuture.localize.end_trace import extend_tip, trace_ends
+from magsuture.localize.sampling import sample_colours
 
 __all__ = ["BarFound", "search_bar"]
 
@@ -71,15 +71,7 @@ def _bar_scores(image: np.ndarray, points: np.ndarray, normals: np.ndarray, widt
     across = _ACROSS * width_px
     pts = points[..., None, :] + across[:, None] * normals[..., None, :]
     shape = pts.shape[:-2]
-    # cv2.remap wants maps under 32767 rows: lay the samples out 1024 to a row.
-    flat = pts.reshape(-1, 2)
-    n = len(flat)
-    padded = np.zeros((-(-n // 1024) * 1024, 2), np.float32)
-    padded[:n] = flat
-    mx = np.ascontiguousarray(padded[:, 0].reshape(-1, 1024))
-    my = np.ascontiguousarray(padded[:, 1].reshape(-1, 1024))
-    col = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
-    col = col.reshape(-1, 1 if image.ndim == 2 else image.shape[2])[:n]
+    col = sample_colours(image, pts).astype(np.float32)
     col = col.reshape(shape + (len(_ACROSS), -1))
     inner, s1, s2 = col[..., :3, :], col[..., 3:4, :], col[..., 4:5, :]
     d1 = np.linalg.norm(inner - s1, axis=-1)
@@ -120,10 +112,7 @@ def _bar_middle(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarray,
     sides = np.array([-2.5, 2.5]) * width_px
     s = np.concatenate([across, sides])
     pts = p0 + (along_mm[:, None, None] * px_per_mm) * u + s[None, :, None] * n
-    img = image if image.ndim == 3 else image[:, :, None]
-    mx = np.ascontiguousarray(pts[..., 0], dtype=np.float32)
-    my = np.ascontiguousarray(pts[..., 1], dtype=np.float32)
-    col = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+    col = sample_colours(image, pts)
     col = col.reshape(len(along_mm), len(s), -1)
     profile = np.median(col[:, : len(across)], axis=0)
     background = np.median(col[:, len(across) :].reshape(-1, col.shape[-1]), axis=0)

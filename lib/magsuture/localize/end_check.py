@@ -19,8 +19,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+
+from magsuture.localize.sampling import sample_colours
 
 __all__ = ["EndEvidence", "end_evidence", "doubtful_ends"]
 
@@ -57,14 +58,6 @@ class EndEvidence:
     contrast: float
 
 
-def _sample(image: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Bilinear colours at ``points`` (..., 2) of ``image`` (H, W, C) -> (N, C) float."""
-    mx = np.ascontiguousarray(points[..., 0], dtype=np.float32)
-    my = np.ascontiguousarray(points[..., 1], dtype=np.float32)
-    out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(-1, image.shape[2] if image.ndim == 3 else 1).astype(np.float64)
-
-
 def end_evidence(image: np.ndarray, end_px: np.ndarray, outward_px: np.ndarray, px_per_mm: float, needle_width_mm: float) -> EndEvidence:
     """Measure whether the needle goes on beyond a visible end.
 
@@ -98,7 +91,7 @@ def end_evidence(image: np.ndarray, end_px: np.ndarray, outward_px: np.ndarray, 
     t_out = np.arange(*_OUTSIDE_MM, _STEP_MM)
     t = np.concatenate([t_in, t_out]) * float(px_per_mm)
     s = np.asarray(_AXIS_WIDTHS + _SIDE_WIDTHS) * w
-    colours = _sample(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
+    colours = sample_colours(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
     n_in, n_axis = len(t_in), len(_AXIS_WIDTHS)
     inside_axis, inside_side = colours[:n_in, :n_axis].reshape(-1, colours.shape[2]), colours[:n_in, n_axis:].reshape(-1, colours.shape[2])
     outside = colours[n_in:]

@@ -25,8 +25,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+
+from magsuture.localize.sampling import sample_colours
 
 __all__ = ["TracedEnd", "trace_end", "trace_ends", "trace_taper", "extend_tip"]
 
@@ -63,14 +64,6 @@ class TracedEnd:
     end_px: np.ndarray
     extension_mm: float
     mismatch: float
-
-
-def _sample(image: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Bilinear colours at ``points`` (..., 2) of ``image`` (H, W, C) -> (N, C) float."""
-    mx = np.ascontiguousarray(points[..., 0], dtype=np.float32)
-    my = np.ascontiguousarray(points[..., 1], dtype=np.float32)
-    out = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(-1, image.shape[2] if image.ndim == 3 else 1).astype(np.float64)
 
 
 def _walk(needle_like: np.ndarray, *, max_gap: int, min_run: int) -> int:
@@ -114,7 +107,7 @@ def _bar_beyond(
     t_in = np.arange(*_INSIDE_MM, step_mm)
     t = np.concatenate([t_in, t_out]) * px_per_mm
     s = np.concatenate([_ACROSS_WIDTHS, _SIDE_WIDTHS]) * w
-    colours = _sample(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
+    colours = sample_colours(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
     n_in, n_across = len(t_in), len(_ACROSS_WIDTHS)
     side = np.median(colours[:, n_across:], axis=1)  # (steps, C)
     # The needle's own across-profile just inside the end, and where its middle lies
@@ -312,7 +305,7 @@ def trace_taper(
     t_out = np.arange(step_mm, float(max_mm) + step_mm + 1e-9, step_mm)
     t = np.concatenate([t_in, t_out]) * float(px_per_mm)
     s = np.array([-0.2, 0.0, 0.2, -1.5, 1.5]) * w
-    colours = _sample(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
+    colours = sample_colours(img, e + t[:, None, None] * d + s[None, :, None] * n).reshape(len(t), len(s), -1)
     side = 0.5 * (colours[:, 3] + colours[:, 4])
     contrast = np.linalg.norm(colours[:, :3] - side[:, None], axis=2).max(axis=1)
     own = float(np.median(contrast[: len(t_in)]))
