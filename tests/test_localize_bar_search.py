@@ -109,3 +109,23 @@ def test_a_needle_partly_under_a_plate_is_found_to_the_plate_and_called_seen_to_
     assert seen.detected and seen.status == Status.OK and seen.basis == "both"
     ends = DISH.px_to_mm(seen.seen_ends_px)
     assert abs(ends[0][0] - (-L / 2)) < 0.4 and abs(ends[1][0] - 4.0) < 0.4  # the tail, and the plate's edge
+
+
+def test_a_needle_crossing_a_plate_is_seen_on_both_sides_of_it():
+    theta = 0.0
+    center = np.array([0.0, 0.0])
+    img, tip, tail = bevelled_scene(center, theta)
+    x0, x1 = (int(round(DISH.mm_to_px(np.array([x, 0.0]))[0])) for x in (2.0, 7.0))
+    img[:, x0:x1] = (120, 140, 190)  # a 5 mm band across the needle, 4.75 mm of tip beyond it
+    c_px, h_px = expected_px(center + np.array([1.5, 0.0]), theta)
+    found = search_bar(img, c_px, h_px, PPM, W, L)
+    assert found is not None and found.length_mm == pytest.approx(L, abs=0.6)
+    assert np.linalg.norm(found.ends_px[0] - tail) / PPM < 0.4 and np.linalg.norm(found.ends_px[1] - tip) / PPM < 0.4
+    # Not across a wider gap, nor when the far part would make the needle too long.
+    alone = search_bar(img, c_px, h_px, PPM, W, L, max_hidden_gap_mm=4.0)
+    assert alone is not None and np.linalg.norm(alone.ends_px[1] - DISH.mm_to_px(np.array([2.0, 0.0]))) / PPM < 0.4
+    long_img, _, _ = bevelled_scene(center, theta)
+    long_img[:, x0:x1] = (120, 140, 190)
+    bar(long_img, DISH.mm_to_px(np.array([7.0, 0.0])), DISH.mm_to_px(np.array([16.0, 0.0])), W, (60, 60, 60))  # a look-alike beyond
+    joined = search_bar(long_img, c_px, h_px, PPM, W, L)
+    assert joined is not None and joined.length_mm <= L + 0.6

@@ -121,6 +121,42 @@ def _bar_middle(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarray,
     return float(across[bar].mean()) if len(bar) else 0.0
 
 
+def _across_a_gap(good: np.ndarray, lo: int, hi: int, along: np.ndarray, needle_length_mm: float, max_gap_mm: float, bridge: int) -> tuple[int, int]:
+    """The run ``lo..hi`` joined with runs beyond gaps up to ``max_gap_mm`` while the whole fits the needle.
+
+    A joined run must itself be at least 1.5 mm long (a speck of texture does not join).
+    """
+    step = float(along[1] - along[0]) if len(along) > 1 else 1.0
+    limit = needle_length_mm + 0.5
+    runs = _runs(good, bridge)
+    for direction in (-1, 1):
+        while True:
+            beyond = [r for r in runs if (r[1] < lo if direction < 0 else r[0] > hi)]
+            if not beyond:
+                break
+            r = max(beyond, key=lambda q: q[1]) if direction < 0 else min(beyond, key=lambda q: q[0])
+            gap = ((lo - r[1]) if direction < 0 else (r[0] - hi)) * step
+            new_lo, new_hi = (r[0], hi) if direction < 0 else (lo, r[1])
+            if gap > max_gap_mm or (r[1] - r[0]) * step < 1.5 or (along[new_hi] - along[new_lo]) > limit:
+                break
+            lo, hi = new_lo, new_hi
+    return lo, hi
+
+
+def _runs(good: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
+    """Every run of ``good`` samples bridging gaps of at most ``max_gap``, as (first, last) indices."""
+    idx = np.flatnonzero(good)
+    if not len(idx):
+        return []
+    runs, start = [], idx[0]
+    for prev, cur in zip(idx[:-1], idx[1:]):
+        if cur - prev - 1 > max_gap:
+            runs.append((int(start), int(prev)))
+            start = cur
+    runs.append((int(start), int(idx[-1])))
+    return runs
+
+
 def _longest_run(good: np.ndarray, max_gap: int) -> tuple[int, int] | None:
     """First and last index of the longest run of ``good`` samples bridging gaps of at most ``max_gap``."""
     idx = np.flatnonzero(good)
@@ -150,6 +186,7 @@ def search_bar(
     min_length_mm: float = 6.0,
     min_contrast: float = 12.0,
     max_gap_mm: float = 1.0,
+    max_hidden_gap_mm: float = 7.0,
 ) -> BarFound | None:
     """Look for the needle's bar on lines near the expected axis.
 
@@ -173,6 +210,10 @@ def search_bar(
         Nor is one fainter than this (colour distance).
     max_gap_mm : float
         Gaps in the run up to this long are bridged (an LED spot, a bubble).
+    max_hidden_gap_mm : float
+        A second run on the same line beyond a gap up to this long joins the first when
+        both together are no longer than the needle: a needle crossing a tissue band is
+        seen on both sides of it (a 5 mm band crossed at 20 degrees hides 5.3 mm).
 
     Returns
     -------
@@ -202,17 +243,20 @@ def search_bar(
     b = fine[io, ia]
     level = float(np.percentile(b, 90))
     threshold = max(0.5 * level, float(min_contrast), _MIN_SIGNAL_RATIO * background)
-    run = _longest_run(b >= threshold, int(round(max_gap_mm / _FINE[2])))
+    good = b >= threshold
+    run = _longest_run(good, int(round(max_gap_mm / _FINE[2])))
     if run is None:
         return None
     lo, hi = run
     if (along[hi] - along[lo]) < float(min_length_mm):
         return None
+    lo, hi = _across_a_gap(good, lo, hi, along, float(needle_length_mm), float(max_hidden_gap_mm), int(round(max_gap_mm / _FINE[2])))
     phi = base + float(angles[ia])
     u = np.array([math.cos(phi), math.sin(phi)])
     n = np.array([-u[1], u[0]])
     p0 = c + float(offsets[io]) * float(px_per_mm) * n
-    p0 = p0 + _bar_middle(image, p0, u, n, along[lo : hi + 1], float(px_per_mm), w) * n
+    seen = along[lo : hi + 1][good[lo : hi + 1]]
+    p0 = p0 + _bar_middle(image, p0, u, n, seen, float(px_per_mm), w) * n
     ends = np.stack([p0 + along[lo] * float(px_per_mm) * u, p0 + along[hi] * float(px_per_mm) * u])
     ends, _ = trace_ends(image, ends, float(px_per_mm), float(needle_width_mm), float(needle_length_mm))
     if float((ends[1] - ends[0]) @ h) < 0:
