@@ -159,18 +159,8 @@ def _runs(good: np.ndarray, max_gap: int) -> list[tuple[int, int]]:
 
 def _longest_run(good: np.ndarray, max_gap: int) -> tuple[int, int] | None:
     """First and last index of the longest run of ``good`` samples bridging gaps of at most ``max_gap``."""
-    idx = np.flatnonzero(good)
-    if not len(idx):
-        return None
-    best, start = (idx[0], idx[0]), idx[0]
-    for prev, cur in zip(idx[:-1], idx[1:]):
-        if cur - prev - 1 > max_gap:
-            start = cur
-        if cur - start > best[1] - best[0]:
-            best = (start, cur)
-    if idx[-1] - start > best[1] - best[0]:
-        best = (start, idx[-1])
-    return int(best[0]), int(best[1])
+    runs = _runs(good, max_gap)
+    return max(runs, key=lambda r: r[1] - r[0]) if runs else None
 
 
 def search_bar(

@@ -19,7 +19,7 @@ import numpy as np
 
 from magsuture.frames import NEEDLE_LENGTH_MM, heading_consistent_with_bits, heading_from_points_mm, needle_endpoints
 
-__all__ = ["CenterBasis", "CorrectedPose", "correct_pose"]
+__all__ = ["CenterBasis", "CorrectedPose", "bits_reverse", "correct_pose"]
 
 
 class CenterBasis:
@@ -74,6 +74,21 @@ class CorrectedPose:
         return self.basis == CenterBasis.GUESS
 
 
+def bits_reverse(end_a_mm: np.ndarray, end_b_mm: np.ndarray, angle_up: float, angle_left: float) -> bool:
+    """Whether the direction bits make ``end_a`` the tip (the heading ``end_b -> end_a``).
+
+    Parameters
+    ----------
+    end_a_mm, end_b_mm : array_like, shape (2,)
+        The two visible ends, dish frame.
+    angle_up, angle_left : float
+        Network outputs in [0, 1].
+    """
+    theta0 = float(heading_from_points_mm(np.asarray(end_a_mm, dtype=float), np.asarray(end_b_mm, dtype=float)))
+    # heading_consistent_with_bits returns theta0 or theta0 + pi, wrapped.
+    return abs(np.cos(float(heading_consistent_with_bits(theta0, angle_up, angle_left)) - theta0) + 1.0) < 1e-9
+
+
 def correct_pose(
     end_a_mm: np.ndarray,
     end_b_mm: np.ndarray,
@@ -113,10 +128,8 @@ def correct_pose(
     a = np.asarray(end_a_mm, dtype=float)
     b = np.asarray(end_b_mm, dtype=float)
     up, left, tip_vis, tail_vis = (float(x) for x in np.asarray(bits, dtype=float).reshape(4))
-    theta0 = float(heading_from_points_mm(a, b))
-    theta = float(heading_consistent_with_bits(theta0, up, left))
-    # heading_consistent_with_bits returns theta0 or theta0 + pi, wrapped.
-    flipped = abs(np.cos(theta - theta0) + 1.0) < 1e-9
+    theta = float(heading_consistent_with_bits(heading_from_points_mm(a, b), up, left))
+    flipped = bits_reverse(a, b, up, left)
     seen_tail, seen_tip = (b, a) if flipped else (a, b)
     doubt_tail, doubt_tip = (doubtful[1], doubtful[0]) if flipped else (doubtful[0], doubtful[1])
     h = np.array([np.cos(theta), np.sin(theta)])

@@ -24,11 +24,11 @@ import cv2
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import DishCalibration, heading_consistent_with_bits, heading_from_points_mm
+from magsuture.frames import DishCalibration, heading_from_points_mm
 from magsuture.localize.bar_search import search_bar
 from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
-from magsuture.localize.correction import CenterBasis, correct_pose
+from magsuture.localize.correction import CenterBasis, bits_reverse, correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
 from magsuture.localize.end_trace import extend_tip, trace_ends
@@ -338,9 +338,7 @@ def analyse_mask(
         )
         # The tip's bevel narrows out of the profile the walk follows: go on along its axis at
         # the end the direction bits call the tip (correct_pose decides the same way below).
-        a_mm, b_mm = geometry.dish.px_to_mm(ends_px)
-        theta0 = float(heading_from_points_mm(a_mm, b_mm))
-        tip_i = 1 if abs(math.cos(float(heading_consistent_with_bits(theta0, float(b[0]), float(b[1]))) - theta0) - 1.0) < 1e-9 else 0
+        tip_i = 0 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 1
         ends_px = extend_tip(frame_bgr, ends_px, tip_i, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm)
         ends_net = np.asarray(geometry.frame_to_net(ends_px), dtype=float)
     ends_mm = geometry.dish.px_to_mm(ends_px)
