@@ -185,6 +185,28 @@ def test_the_start_prior_names_the_end_at_the_paths_start_the_tip(tmp_path):
     assert log.events["t_s"][codes.index(int(Status.POLARITY_REVERSED))] == acquired > 0.0
 
 
+class _FlippedLooking(GroundTruthSensor):
+    """A swapped localizer that notes where it is told to look, and says the needle's heading in its own sense."""
+
+    def measure(self, frame, t_s, expect=None):
+        m = super().measure(frame, t_s)
+        self.pairs.append((expect, m.theta + np.pi))
+        return Measurement(m.center_mm, m.theta + np.pi, True)
+
+
+def test_a_reversed_track_tells_the_localizer_where_to_look_in_its_own_sense(tmp_path):
+    # A needle found in the frame itself (the bar search) takes the expectation's heading: in the loop's
+    # sense, a reversed track would turn it once more.
+    sensor = _FlippedLooking()
+    sensor.pairs = []
+    result, log, _, _ = _run(tmp_path, sensor=sensor)
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.05
+    acquired = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_ACQUIRED)][0]
+    later = [(e, th) for (e, th), t in zip(sensor.pairs, log.log["t_s"]) if t > acquired + 0.1 and e is not None]
+    assert len(later) > 100
+    assert max(abs(math.remainder(e.theta - th, 2 * math.pi)) for e, th in later) < math.radians(2.0)
+
+
 class _StaticLookAlike(GroundTruthSensor):
     """A localizer locked on a still edge 15 mm from the needle."""
 

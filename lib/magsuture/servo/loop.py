@@ -360,6 +360,10 @@ def run_servo(
                 # Lines at twice the jump limit to the predicted axis are looked past (a crossing look-alike).
                 expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
                                      min(90.0, 2.0 * safety.max_jump_deg))
+            if track_reversed and expect is not None:
+                # The localizer's heading is the loop's turned by 180 deg: tell it where to look in its own sense
+                # (a needle found in the frame itself takes the expectation's sense).
+                expect = replace(expect, theta=float(expect.theta) + math.pi)
             measurement = measure(frame, t, expect)
             if track_reversed:
                 measurement = measurement.reversed()
