@@ -10,7 +10,7 @@ import pytest
 
 from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
 from magsuture.localize import LocalizerConfig, NetGeometry
-from magsuture.localize.bar_search import search_bar
+from magsuture.localize.bar_search import search_bar, search_line
 from magsuture.localize.expectation import Expectation
 from magsuture.localize.pipeline import Localizer
 from magsuture.localize.result import Status
@@ -129,3 +129,79 @@ def test_a_needle_crossing_a_plate_is_seen_on_both_sides_of_it():
     bar(long_img, DISH.mm_to_px(np.array([7.0, 0.0])), DISH.mm_to_px(np.array([16.0, 0.0])), W, (60, 60, 60))  # a look-alike beyond
     joined = search_bar(long_img, c_px, h_px, PPM, W, L)
     assert joined is not None and joined.length_mm <= L + 0.6
+
+
+def blood_scene(center_mm, theta, *, crest=(70, 80, 150), blood=(40, 40, 120), spots_mm=(), spot_across_mm=0.0, seed=0, line_mm=None):
+    """A needle under a film of blood: only its specular crest shows, a line ~0.15 needle widths wide.
+
+    ``line_mm`` draws the crest from ``-line_mm[0]`` to ``+line_mm[1]`` about the centre instead of
+    along the needle (a thread or fibre). Returns (image, tip_px, tail_px)."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = blood
+    tip, tail = (DISH.mm_to_px(p) for p in needle_endpoints(np.asarray(center_mm, float), theta, L))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    a, b = (tail, tip) if line_mm is None else (DISH.mm_to_px(np.asarray(center_mm, float)) - line_mm[0] * PPM * d,
+                                                  DISH.mm_to_px(np.asarray(center_mm, float)) + line_mm[1] * PPM * d)
+    bar(img, a, b, 0.15 * W, crest)
+    n = np.array([-d[1], d[0]])
+    for s in spots_mm:  # the ring light's reflections on or beside the line
+        at = tail + s * PPM * d + spot_across_mm * PPM * n
+        cv2.circle(img, tuple(int(round(c)) for c in at), int(0.6 * PPM), (200, 200, 250), -1, cv2.LINE_AA)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0).astype(float) + rng.normal(0, 3.0, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), tip, tail
+
+
+@pytest.mark.parametrize("theta_deg, off_mm, turn_deg, spot_across_mm", [(0.0, 0.0, 0.0, 0.0), (2.0, 2.0, -5.0, 0.0), (-60.0, -1.5, 6.0, 0.0),
+                                                                      (5.0, 1.0, 2.0, 0.7), (-30.0, 0.0, 0.0, -0.9)])
+def test_a_needle_under_blood_is_found_by_its_thin_line(theta_deg, off_mm, turn_deg, spot_across_mm):
+    theta = math.radians(theta_deg)
+    center = np.array([2.0, -3.0])
+    # Two LED spots on the crest, or beside it (either hides it over 3.4 mm, a thread's worth: it is bridged).
+    img, tip, tail = blood_scene(center, theta, spots_mm=(9.0, 10.5), spot_across_mm=spot_across_mm)
+    h = np.array([math.cos(theta), math.sin(theta)])
+    n = np.array([-h[1], h[0]])
+    c_px, h_px = expected_px(center + off_mm * n + 2.0 * h, theta + math.radians(turn_deg))
+    assert search_bar(img, c_px, h_px, PPM, W, L, thin_line=False) is None  # not needle-wide
+    found = search_bar(img, c_px, h_px, PPM, W, L)
+    assert found is not None and found.thin
+    # Across the LED spots, ordered tail -> tip; the averaging along the line blurs the ends by up to 1 mm.
+    assert np.linalg.norm(found.ends_px[1] - tip) / PPM < 0.6
+    assert np.linalg.norm(found.ends_px[0] - tail) / PPM < 0.6
+    assert found.length_mm == pytest.approx(L, abs=0.8)
+
+
+@pytest.mark.parametrize("line_mm", [(16.0, 16.0), (6.0, 5.0), (16.0, 5.0)])
+def test_a_thin_line_too_short_or_running_on_past_the_needle_is_no_needle(line_mm):
+    img, _, _ = blood_scene([0.0, 0.0], 0.0, line_mm=line_mm)
+    c_px, h_px = expected_px([0.0, 0.0], 0.0)
+    assert search_line(img, c_px, h_px, PPM, W, L) is None
+
+
+def test_a_thin_line_is_not_found_in_blood_alone():
+    img, _, _ = blood_scene([0.0, 0.0], 0.0, crest=(40, 40, 120))
+    c_px, h_px = expected_px([0.0, 0.0], 0.3)
+    assert search_line(img, c_px, h_px, PPM, W, L) is None
+    # Nor a dark line of the needle's length there (a thread: the crest is a highlight).
+    dark, _, _ = blood_scene([0.0, 0.0], 0.0, crest=(20, 20, 60))
+    near_px, along_px = expected_px([0.0, 0.5], 0.05)
+    assert search_line(dark, near_px, along_px, PPM, W, L) is None
+    assert search_line(blood_scene([0.0, 0.0], 0.0)[0], near_px, along_px, PPM, W, L) is not None
+    # Nor along the straight edge of a blood pool (it differs on one side only).
+    img[: int(DISH.mm_to_px(np.array([0.0, 0.0]))[1]), :] = (60, 60, 150)
+    assert search_line(img, c_px, h_px, PPM, W, L) is None
+
+
+def test_a_needle_under_blood_is_placed_from_its_tail_by_the_localizer():
+    # The crest stops where the bevel begins: the line is 2.5 mm short at the tip, the tail is plain.
+    theta = math.radians(3.0)
+    center = np.array([-4.0, 1.0])
+    h = np.array([math.cos(theta), math.sin(theta)])
+    img, _, _ = blood_scene(center - 0.75 * h, theta, line_mm=(11.0, 10.0))  # from the tail to 2.5 mm short of the tip
+    loc = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256), rng=np.random.default_rng(0))
+    seen = loc.process(img, 0, 0.0, expect=Expectation(center + np.array([0.8, -0.6]), theta - math.radians(4.0), 5.0, 30.0)).raw
+    assert seen.detected and seen.status == Status.OK and seen.basis == "tail" and "thin line" in seen.reason
+    assert np.linalg.norm(seen.center_mm - center) < 0.4
+    assert abs(math.remainder(seen.theta - theta, 2 * math.pi)) < math.radians(1.0)
+    off = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256, bar_search_thin_line=False), rng=np.random.default_rng(0))
+    assert not off.process(img, 0, 0.0, expect=Expectation(center, theta, 5.0, 30.0)).raw.detected

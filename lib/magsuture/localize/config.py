@@ -130,6 +130,11 @@ class LocalizerConfig:
         and how far turned from it (8 degrees) the lines are searched.
     bar_search_min_length_mm : float
         A shorter run of bar is no needle (6 mm).
+    bar_search_thin_line : bool
+        When no bar is found, look for the needle's thin specular line, all a film of
+        blood leaves to see (:func:`magsuture.localize.bar_search.search_line`).
+    bar_search_min_line_mm : float
+        A shorter thin line is no needle (12 mm: threads are thin lines too).
     debias : bool
         Use the bias map (paper: yes).
     debias_alpha : float
@@ -178,6 +183,8 @@ class LocalizerConfig:
     bar_search_max_offset_mm: float = 3.0
     bar_search_max_angle_deg: float = 8.0
     bar_search_min_length_mm: float = 6.0
+    bar_search_thin_line: bool = True
+    bar_search_min_line_mm: float = 12.0
     debias: bool = True
     debias_alpha: float = DEFAULT_ALPHA
     debias_threshold: float = DEFAULT_THRESHOLD
@@ -231,6 +238,7 @@ class LocalizerConfig:
             "bar_search_max_offset_mm",
             "bar_search_max_angle_deg",
             "bar_search_min_length_mm",
+            "bar_search_min_line_mm",
         ):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):

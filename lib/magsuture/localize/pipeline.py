@@ -444,6 +444,10 @@ class _Search(NamedTuple):
     expect: Expectation | None = None
 
 
+# A thin line (the needle under blood) this much shorter than the needle has lost only the bevel.
+_THIN_BEVEL_SHORTFALL_MM = 3.0
+
+
 def _bar_estimate(
     frame_bgr: np.ndarray, expect: Expectation, geometry: NetGeometry, config: LocalizerConfig, failed: PoseEstimate
 ) -> tuple[PoseEstimate, np.ndarray] | None:
@@ -468,22 +472,32 @@ def _bar_estimate(
         max_offset_mm=min(float(expect.radius_mm), config.bar_search_max_offset_mm),
         max_angle_deg=min(float(expect.max_angle_deg or 90.0), config.bar_search_max_angle_deg),
         min_length_mm=config.bar_search_min_length_mm,
+        thin_line=config.bar_search_thin_line,
+        min_line_length_mm=config.bar_search_min_line_mm,
     )
     if found is None:
         return None
     ends_mm = dish.px_to_mm(found.ends_px)
     theta = float(heading_from_points_mm(ends_mm[0], ends_mm[1]))
     why = f"no needle (or a scrap of one) in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
+    center, basis = ends_mm.mean(axis=0), CenterBasis.BOTH
+    if found.thin and found.length_mm >= config.needle_length_mm - _THIN_BEVEL_SHORTFALL_MM:
+        # The crest of a needle under blood stops where the bevel begins (1-2 mm short of the point),
+        # and plainly at the tail: placed from the tail, the end the expectation's heading calls it.
+        # A shorter line may have lost any part of the needle: its midpoint, a partial view.
+        center = ends_mm[0] + 0.5 * config.needle_length_mm * np.array([math.cos(theta), math.sin(theta)])
+        basis = CenterBasis.TAIL
+        why += " (a thin line, the needle under blood: placed from its tail)"
     estimate = PoseEstimate.from_mm(
         dish,
-        ends_mm.mean(axis=0),
+        center,
         theta,
         needle_length_mm=config.needle_length_mm,
         status=Status.OK,
         reason=why,
         bits=failed.bits,
         seen_ends_px=found.ends_px,
-        basis=CenterBasis.BOTH,
+        basis=basis,
         timings_ms=failed.timings_ms,
     )
     return estimate, np.asarray(geometry.frame_to_net(found.ends_px), dtype=float)
