@@ -565,6 +565,17 @@ def test_a_short_partial_stretch_is_bridged_by_the_prediction(tmp_path):
     assert int(Status.REJECTED_JUMP) in log.log["status"].tolist()
 
 
+def test_a_long_tail_only_stretch_is_placed_from_the_tail_where_the_prediction_puts_it(tmp_path):
+    # 3 s of tail-only views at 1 mm/s (a crest fading toward the tip under blood): 3 mm along the axis,
+    # three times what the model may carry a partial view. The tail is seen where the model predicts it,
+    # so it places the needle.
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 4.0))
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
+    # Without that, the views are partial: carried 1 mm, then no localization, and the loop stops.
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 4.0), safety=SafetyConfig(end_match_mm=None))
+    assert result.code == Status.STALE_LOCALIZATION and 1.0 < result.t_s < 4.0
+
+
 class _StopsAtTheTissue(GroundTruthSensor):
     """Sees the needle up to the band's edge only, and takes that edge for the tip (as the network does in C)."""
 

@@ -305,3 +305,24 @@ def test_a_view_longer_than_the_needle_is_placed_from_the_end_the_prediction_agr
     # A view of about the needle's length, a short one, or one placed from an end: as they are.
     for same in (_partial(-L / 2 - 1.0, L / 2), _partial(-5.0, 5.0), _partial(-L / 2 - 5.0, L / 2, basis="tip")):
         assert place_long_view(same, true_center, L) is same
+
+
+def test_a_short_view_with_an_end_where_the_prediction_puts_one_is_placed_from_it():
+    from magsuture.servo.sensors import place_from_agreeing_end
+
+    L = 23.5
+    true_center = np.array([3.0, -2.0])
+    u = np.array([math.cos(0.4), math.sin(0.4)])
+    m = _partial(-L / 2, L / 2 - 6.0)  # the tail, and the crest fading 6 mm short of the tip
+    got = place_from_agreeing_end(m, true_center + 0.8 * u, L)  # the prediction 0.8 mm off
+    assert got.basis == "tail" and "placed from the tail" in got.reason
+    np.testing.assert_allclose(got.center_mm, true_center, atol=1e-9)
+    assert not is_partial_view(got)
+    got = place_from_agreeing_end(_partial(-L / 2 + 8.0, L / 2), true_center - 0.5 * u, L)
+    assert got.basis == "tip"
+    np.testing.assert_allclose(got.center_mm, true_center, atol=1e-9)
+    # Neither end where the prediction puts one (a middle part), a whole view, one placed already, or
+    # a prediction further off than the tolerance: as they are.
+    for same, prior in ((_partial(-5.0, 5.0), true_center), (_partial(-L / 2, L / 2 - 1.0), true_center),
+                        (_partial(-L / 2, L / 2 - 6.0, basis="tip"), true_center), (_partial(-L / 2, L / 2 - 6.0), true_center + 1.2 * u)):
+        assert place_from_agreeing_end(same, prior, L) is same

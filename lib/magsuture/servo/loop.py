@@ -17,8 +17,9 @@ One tick at time ``t`` (seconds since the loop started):
    slide as far as the currents certainly slide one (a look-alike). Before that the view is
    judged along its axis: an end at a known occluder (the tissue) is where the tissue hides the
    rest, so the view is placed from its other end (or, shorter than the needle by more than
-   8 mm or with both ends at tissue, taken as a partial view); a view longer than the needle is
-   placed from the end the prediction agrees with; a partial view is placed from the
+   10 mm or with both ends at tissue, taken as a partial view); a view longer than the needle is
+   placed from the end the prediction agrees with, a shorter one with an end where the
+   prediction puts that end from that end; any other partial view is placed from the
    prediction, for at most ``max_coast_mm`` of predicted travel since a trusted view fixed the
    needle's place;
 3. ``control``:  ``currents = controller.step(pose, reference(t), dt)``, then the tracking and
@@ -66,7 +67,8 @@ from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
-from magsuture.servo.sensors import contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_long_view
+from magsuture.servo.sensors import (contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_from_agreeing_end,
+                                     place_long_view)
 from magsuture.servo.stillness import StillnessCheck
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
@@ -377,6 +379,9 @@ def run_servo(
             if slack is not None and prior is not None:
                 # Longer than the needle: something in line with one end; the end where the prior puts one is the needle's.
                 measurement = place_long_view(measurement, prior, 2.0 * half_mm)
+                if safety.end_match_mm is not None:
+                    # Shorter: an end where the prior puts one is that end (the tail of a needle whose tip fades).
+                    measurement = place_from_agreeing_end(measurement, prior, 2.0 * half_mm, slack_mm=slack, tolerance_mm=safety.end_match_mm)
             partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
             if partial:
                 if t_path0 is None:

@@ -169,6 +169,10 @@ class SafetyConfig:
         A partly seen needle placed from an end that lies within this of a known
         occluder (the path's tissue band) is taken as a partial view instead
         (:func:`~magsuture.servo.sensors.distrust_occluded_end`); None: occluders are ignored.
+    end_match_mm : float or None
+        A partial view with an end within this of where the prior puts that end of the
+        needle is placed from it, and fixes the place along the axis
+        (:func:`~magsuture.servo.sensors.place_from_agreeing_end`); None: never.
     still_window_s : float or None
         Window of consecutive trusted ticks over which the localized needle must move
         at least ``still_max_fraction`` of what the currents certainly move a needle
@@ -206,6 +210,7 @@ class SafetyConfig:
     reseed_max_mm: float = 5.0
     reseed_max_deg: float = 25.0
     occluder_tolerance_mm: float | None = 1.5
+    end_match_mm: float | None = 1.0
     still_window_s: float | None = 2.0
     still_min_predicted_mm: float = 1.0
     still_max_fraction: float = 0.3

@@ -280,6 +280,51 @@ def place_long_view(m: Measurement, prior_center_mm: np.ndarray, needle_length_m
     return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
 
 
+def place_from_agreeing_end(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
+                            slack_mm: float = 3.0, tolerance_mm: float = 1.0) -> Measurement:
+    """Place a partly seen needle from its visible end that lies where the prior puts that end.
+
+    A view shorter than the needle (``basis`` both: its centre is the visible part's
+    midpoint) does not say which part of the needle it saw. But when one of its ends
+    lies within ``tolerance_mm`` of where the prior (the dipole model's prediction, or
+    the start pose) puts that end of the needle, it saw that end: under blood the
+    crest fades toward the tip while the tail stays plain, and a tail seen where it
+    is predicted places the needle as well as a needle seen whole. The centre is
+    placed from that end and the known length (``basis`` ``tail`` or ``tip``; the
+    nearer of the two when both agree). Any other measurement, or one with neither
+    end where the prior puts one, is returned as it is (a partial view).
+
+    Parameters
+    ----------
+    m : Measurement
+    prior_center_mm : numpy.ndarray, shape (2,)
+    needle_length_mm : float
+    slack_mm : float
+        A view within this of the needle's length is whole already.
+    tolerance_mm : float
+
+    Returns
+    -------
+    Measurement
+    """
+    span = _seen_span(m)
+    if span is None or m.basis != "both" or span[1] - span[0] >= needle_length_mm - slack_mm:
+        return m
+    lo_seen, hi_seen = span
+    u = np.array([math.cos(m.theta), math.sin(m.theta)])
+    c = np.asarray(m.center_mm, dtype=float)
+    half = 0.5 * needle_length_mm
+    prior = float((np.asarray(prior_center_mm, dtype=float) - c) @ u)
+    off_tail, off_tip = abs(lo_seen - (prior - half)), abs(hi_seen - (prior + half))
+    if min(off_tail, off_tip) > tolerance_mm:
+        return m
+    keep = "tail" if off_tail <= off_tip else "tip"
+    center = c + (lo_seen + half) * u if keep == "tail" else c + (hi_seen - half) * u
+    note = (f"{hi_seen - lo_seen:.1f} mm seen, its {keep} {min(off_tail, off_tip):.2f} mm from where the prediction puts it: "
+            f"placed from the {keep}")
+    return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
+
+
 def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
                       slack_mm: float = 3.0) -> Measurement:
     """Place the centre of a partly seen needle from a prior, as far as the visible part allows.
