@@ -131,11 +131,13 @@ def test_a_needle_crossing_a_plate_is_seen_on_both_sides_of_it():
     assert joined is not None and joined.length_mm <= L + 0.6
 
 
-def blood_scene(center_mm, theta, *, crest=(70, 80, 150), blood=(40, 40, 120), spots_mm=(), spot_across_mm=0.0, seed=0, line_mm=None):
+def blood_scene(center_mm, theta, *, crest=(70, 80, 150), blood=(40, 40, 120), spots_mm=(), spot_across_mm=0.0, seed=0, line_mm=None,
+                bevel_mm=0.0, bevel=(20, 20, 80)):
     """A needle under a film of blood: only its specular crest shows, a line ~0.15 needle widths wide.
 
     ``line_mm`` draws the crest from ``-line_mm[0]`` to ``+line_mm[1]`` about the centre instead of
-    along the needle (a thread or fibre). Returns (image, tip_px, tail_px)."""
+    along the needle (a thread or fibre); ``bevel_mm`` ends it short of the tip, the point there darker
+    than the blood. Returns (image, tip_px, tail_px)."""
     rng = np.random.default_rng(seed)
     img = np.empty((1024, 1280, 3), np.uint8)
     img[:] = blood
@@ -143,7 +145,9 @@ def blood_scene(center_mm, theta, *, crest=(70, 80, 150), blood=(40, 40, 120), s
     d = (tip - tail) / np.linalg.norm(tip - tail)
     a, b = (tail, tip) if line_mm is None else (DISH.mm_to_px(np.asarray(center_mm, float)) - line_mm[0] * PPM * d,
                                                   DISH.mm_to_px(np.asarray(center_mm, float)) + line_mm[1] * PPM * d)
-    bar(img, a, b, 0.15 * W, crest)
+    bar(img, a, b - bevel_mm * PPM * d, 0.15 * W, crest)
+    if bevel_mm:  # the point, lit darker than the blood
+        bar(img, b - bevel_mm * PPM * d, b, 0.3 * W, bevel)
     n = np.array([-d[1], d[0]])
     for s in spots_mm:  # the ring light's reflections on or beside the line
         at = tail + s * PPM * d + spot_across_mm * PPM * n
@@ -205,3 +209,18 @@ def test_a_needle_under_blood_is_placed_from_its_tail_by_the_localizer():
     assert abs(math.remainder(seen.theta - theta, 2 * math.pi)) < math.radians(1.0)
     off = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256, bar_search_thin_line=False), rng=np.random.default_rng(0))
     assert not off.process(img, 0, 0.0, expect=Expectation(center, theta, 5.0, 30.0)).raw.detected
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 160.0])
+def test_the_thin_line_is_followed_over_the_darker_bevel_to_the_point(theta_deg):
+    theta = math.radians(theta_deg)
+    img, tip, tail = blood_scene([1.0, 2.0], theta, bevel_mm=1.8)
+    c_px, h_px = expected_px([1.0, 2.0], theta)
+    found = search_line(img, c_px, h_px, PPM, W, L)
+    assert found is not None
+    assert np.linalg.norm(found.ends_px[1] - tip) / PPM < 0.6 and np.linalg.norm(found.ends_px[0] - tail) / PPM < 0.6
+    # Not at the tail: a dark thread leaving the tail in line is not followed (there it makes the view a thread's).
+    img, tip, tail = blood_scene([1.0, 2.0], theta, bevel_mm=0.0)
+    dark_tail = blood_scene([1.0, 2.0], theta + math.pi, bevel_mm=1.8)[0]
+    found = search_line(dark_tail, c_px, h_px, PPM, W, L)
+    assert found is not None and np.linalg.norm(found.ends_px[0] - tail) / PPM > 1.2  # the crest's end, 1.8 mm in

@@ -110,6 +110,8 @@ _LINE_RUNS_ON_MM = 3.0
 _LINE_EXTRA_REACH_MM = 5.0
 # A part of a faint crest beyond a gap joins it from this long (blood's texture makes specks).
 _LINE_MIN_PIECE_MM = 3.0
+# Beyond the crest's tip end the bevel (the needle's point) is followed for at most this long.
+_LINE_BEVEL_MM = 2.5
 # A bright spot beside the line: this much brighter (0-255 grey) than along most of it, over at most
 # _SPOT_MAX_MM of the line.
 _SPOT_BRIGHTER = 40.0
@@ -119,8 +121,8 @@ _SPOT_MAX_MM = 2.5
 def _line_scores(image: np.ndarray, points: np.ndarray, normals: np.ndarray, width_px: float, step_mm: float) -> np.ndarray:
     """Thin-line-likeness at ``points`` (..., T, 2) across unit ``normals`` -> (..., T).
 
-    The axis must differ from the background on both sides, which must look alike, and be
-    lighter than they are.
+    The axis must differ from the background on both sides, which must look alike; the
+    score is negative where the axis is darker than they are.
     """
     across = _LINE_ACROSS * width_px
     pts = points[..., None, :] + across[:, None] * normals[..., None, :]
@@ -135,9 +137,9 @@ def _line_scores(image: np.ndarray, points: np.ndarray, normals: np.ndarray, wid
         col = (np.take(c, hi, axis=-3) - np.take(c, lo, axis=-3)) / (hi - lo)[:, None, None]
     a, s1, s2 = col[..., 0, :], col[..., 1, :], col[..., 2, :]
     d = np.minimum(np.linalg.norm(a - s1, axis=-1), np.linalg.norm(a - s2, axis=-1))
-    # The crest is a highlight: lighter than the blood beside it (a dark thread is not it).
-    lighter = a.sum(axis=-1) > 0.5 * (s1.sum(axis=-1) + s2.sum(axis=-1))
-    return np.where(lighter, np.maximum(d - 0.5 * np.linalg.norm(s1 - s2, axis=-1), 0.0), 0.0)
+    score = np.maximum(d - 0.5 * np.linalg.norm(s1 - s2, axis=-1), 0.0)
+    # Signed: + where the axis is lighter than the blood beside it (the crest is a highlight), - darker.
+    return np.where(a.sum(axis=-1) > 0.5 * (s1.sum(axis=-1) + s2.sum(axis=-1)), score, -score)
 
 
 def _lines(center: np.ndarray, base_angle: float, offsets_mm: np.ndarray, angles: np.ndarray, along_mm: np.ndarray, px_per_mm: float):
@@ -342,9 +344,10 @@ def search_line(
     a thread or a fibre, not the needle). Gaps up to ``max_gap_mm`` are bridged (the
     ring light's reflected LED spots cross the line), and parts beyond wider gaps
     join while the whole fits the needle (the crest fades where the film
-    thickens). Its ends are where the line stops (the crest fades within a fraction
-    of a millimetre of the needle's ends); they are not traced, as the trace
-    compares the needle-wide profile.
+    thickens). The crest stops where the bevel begins; the point beyond, lit
+    darker or lighter than the blood, is followed for up to 2.5 mm. The ends are
+    where the line stops; they are not traced, as the trace compares the
+    needle-wide profile.
 
     Parameters
     ----------
@@ -374,7 +377,8 @@ def search_line(
                        cap=_LINE_CAP * float(min_contrast))
     if found is None:
         return None
-    offset, phi, along, b, background = found
+    offset, phi, along, signed, background = found
+    b = np.maximum(signed, 0.0)  # the crest: lighter than the blood (a dark thread is not it)
     threshold = max(0.25 * float(np.percentile(b, 90)), float(min_contrast), _MIN_SIGNAL_RATIO * background)
     good = b >= threshold
     u = np.array([math.cos(phi), math.sin(phi)])
@@ -403,6 +407,22 @@ def search_line(
         beyond = (r1 < lo and lo - r1 <= near) or (r0 > hi and r0 - hi <= near)
         if beyond and (r1 - r0) * step >= 1.5:
             return None  # a line in line with it, too long to be the needle's: a thread, a fibre
+    # The bevel beyond the crest's tip end is lit differently (darker or lighter): followed while the
+    # line goes on, either way, for at most the bevel's length. Where the averaging mixes a light crest
+    # with a dark point the two cancel: a gap up to the averaging's half-width is crossed.
+    lit = np.abs(signed) >= threshold
+    bevel, skip = int(round(_LINE_BEVEL_MM / step)), int(round(0.5 * _LINE_SMOOTH_MM / step))
+    if float(u @ h) >= 0:
+        beyond = np.flatnonzero(lit[hi + 1 : min(len(along) - 1, hi + 1 + bevel)]) + hi + 1
+    else:
+        beyond = (lo - 1 - np.flatnonzero(lit[max(1, lo - bevel) : lo][::-1]))
+    end = hi if float(u @ h) >= 0 else lo
+    for k in beyond:
+        if abs(int(k) - end) > skip + 1:
+            break
+        end = int(k)
+    lo, hi = (lo, end) if float(u @ h) >= 0 else (end, hi)
+    length = float(along[hi] - along[lo])
     ends = np.stack([p0 + along[lo] * float(px_per_mm) * u, p0 + along[hi] * float(px_per_mm) * u])
     if float((ends[1] - ends[0]) @ h) < 0:
         ends = ends[::-1].copy()

@@ -482,8 +482,9 @@ def _bar_estimate(
     why = f"no needle (or a scrap of one) in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
     center, basis = ends_mm.mean(axis=0), CenterBasis.BOTH
     if found.thin and found.length_mm >= config.needle_length_mm - _THIN_BEVEL_SHORTFALL_MM:
-        # The crest of a needle under blood stops where the bevel begins (1-2 mm short of the point),
-        # and plainly at the tail: placed from the tail, the end the expectation's heading calls it.
+        # The crest of a needle under blood stops where the bevel begins (1-2 mm short of the point, which
+        # shows only in some light), and plainly at the tail: placed from the tail, the end the
+        # expectation's heading calls it.
         # A shorter line may have lost any part of the needle: its midpoint, a partial view.
         center = ends_mm[0] + 0.5 * config.needle_length_mm * np.array([math.cos(theta), math.sin(theta)])
         basis = CenterBasis.TAIL
