@@ -224,3 +224,23 @@ def test_the_thin_line_is_followed_over_the_darker_bevel_to_the_point(theta_deg)
     dark_tail = blood_scene([1.0, 2.0], theta + math.pi, bevel_mm=1.8)[0]
     found = search_line(dark_tail, c_px, h_px, PPM, W, L)
     assert found is not None and np.linalg.norm(found.ends_px[0] - tail) / PPM > 1.2  # the crest's end, 1.8 mm in
+
+
+def test_a_thread_as_wide_as_the_needles_interior_is_not_taken_for_its_tail():
+    # Servo scene C seed 1: a black thread 0.45 mm wide leaves a light steel needle's tail in line; the
+    # bar test passes it (it differs from the background 0.3 widths off the axis), the needle's colour not.
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = (170, 130, 110)
+    theta = math.radians(2.0)
+    center = np.array([-3.0, 1.0])
+    tip, tail = (DISH.mm_to_px(p) for p in needle_endpoints(center, theta, L))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    bar(img, tail - 8.0 * PPM * d, tail, 0.45, (25, 25, 25))
+    bar(img, tail, tip, W, (95, 95, 95))  # the steel's darker edges
+    bar(img, tail, tip, 0.7 * W, (190, 195, 195))  # and its light middle
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    c_px, h_px = expected_px(center - np.array([2.0, 0.5]), theta)
+    found = search_bar(img, c_px, h_px, PPM, W, L)
+    assert found is not None and not found.thin
+    assert np.linalg.norm(found.ends_px[0] - tail) / PPM < 0.4
+    assert np.linalg.norm(found.ends_px[1] - tip) / PPM < 0.4

@@ -49,6 +49,8 @@ _FINE = (0.05, 0.25, 0.25)
 _FINE_SPAN = (0.2, 1.0)  # +- mm and +- degrees about the coarse best
 # The bar must stand this far above the frame's background level along the searched lines.
 _MIN_SIGNAL_RATIO = 3.0
+# Below this colour distance between the needle's axis and the background its own look is noise.
+_OWN_MIN_CONTRAST = 12.0
 
 
 @dataclass(frozen=True)
@@ -179,6 +181,40 @@ def _bar_middle(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarray,
     return float(across[bar].mean()) if len(bar) else 0.0
 
 
+def _own_look_span(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarray, along: np.ndarray, lo: int, hi: int,
+                   px_per_mm: float, width_px: float, *, tail_first: bool) -> tuple[int, int]:
+    """The run ``lo..hi`` cut back at its tail end to where its axis looks like the needle's middle.
+
+    The bar test asks only that the line differ from the background: a thread as wide as
+    the needle's interior, leaving the tail in line, passes it, and the run goes on along
+    it (a black thread behind a light steel needle). The needle's own axis colour is the
+    median over the run's middle half; the run's tail end (the first sample when
+    ``tail_first``, else the last) is moved inward to the first 0.5 mm whose axis lies
+    within half the needle's contrast to the background of that colour. The tip end is
+    left alone: no thread leaves it, and its bevel looks unlike the middle. The trace
+    then goes on from there only as far as the bar still looks like the needle.
+    """
+    t = along[lo : hi + 1]
+    if len(t) < 8:
+        return lo, hi
+    across = np.array([0.0, -1.5, 1.5]) * width_px
+    pts = p0 + (t[:, None, None] * px_per_mm) * u + across[None, :, None] * n
+    col = sample_colours(image, pts).astype(np.float32).reshape(len(t), len(across), -1)
+    axis, sides = col[:, 0], col[:, 1:]
+    quarter = len(t) // 4
+    own = np.median(axis[quarter : len(t) - quarter], axis=0)
+    background = np.median(sides.reshape(-1, sides.shape[-1]), axis=0)
+    contrast = float(np.linalg.norm(own - background))
+    if contrast < _OWN_MIN_CONTRAST:
+        return lo, hi
+    like = np.linalg.norm(axis - own, axis=1) <= 0.5 * contrast
+    k = max(1, int(round(0.5 / float(t[1] - t[0]))))
+    steady = np.flatnonzero(np.convolve(like.astype(float), np.ones(k), mode="valid") >= k)  # k alike from index j on
+    if not len(steady):
+        return lo, hi
+    return (lo + int(steady[0]), hi) if tail_first else (lo, lo + int(steady[-1]) + k - 1)
+
+
 def _across_a_gap(runs: list[tuple[int, int]], lo: int, hi: int, along: np.ndarray, needle_length_mm: float, max_gap_mm: float,
                   min_piece_mm: float = 1.5) -> tuple[int, int]:
     """The run ``lo..hi`` joined with ``runs`` beyond gaps up to ``max_gap_mm`` while the whole fits the needle.
@@ -303,6 +339,7 @@ def search_bar(
             p0 = c + offset * float(px_per_mm) * n
             seen = along[lo : hi + 1][good[lo : hi + 1]]
             p0 = p0 + _bar_middle(image, p0, u, n, seen, float(px_per_mm), w) * n
+            lo, hi = _own_look_span(image, p0, u, n, along, lo, hi, float(px_per_mm), w, tail_first=float(u @ h) >= 0)
             ends = np.stack([p0 + along[lo] * float(px_per_mm) * u, p0 + along[hi] * float(px_per_mm) * u])
             ends, _ = trace_ends(image, ends, float(px_per_mm), float(needle_width_mm), float(needle_length_mm))
             if float((ends[1] - ends[0]) @ h) < 0:
