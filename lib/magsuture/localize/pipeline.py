@@ -457,7 +457,9 @@ def _bar_estimate(
     the midpoint of the bar's two ends, ``basis`` both, as for a mask seen to both its
     ends: shorter than the needle, it is a partial view to a caller that knows more
     (the loop places it from its prediction, or from the end away from the tissue when
-    the other lies at it). The heading is the expected one's sense of the found axis.
+    the other lies at it). A thin line (the needle under blood) within 3 mm of the
+    needle's length is placed from its tail instead, ``basis`` tail: its crest stops
+    short of the point. The heading is the expected one's sense of the found axis.
     """
     dish = geometry.dish
     tail, tip = expect.segment_mm(config.needle_length_mm)
