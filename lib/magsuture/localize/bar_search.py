@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magsuture.localize.end_trace import extend_tip, trace_ends
+from magsuture.localize.end_trace import MIN_OWN_CONTRAST, extend_tip, trace_ends
 from magsuture.localize.sampling import sample_colours
 
 __all__ = ["BarFound", "search_bar", "search_line"]
@@ -49,8 +49,6 @@ _FINE = (0.05, 0.25, 0.25)
 _FINE_SPAN = (0.2, 1.0)  # +- mm and +- degrees about the coarse best
 # The bar must stand this far above the frame's background level along the searched lines.
 _MIN_SIGNAL_RATIO = 3.0
-# Below this colour distance between the needle's axis and the background its own look is noise.
-_OWN_MIN_CONTRAST = 12.0
 
 
 @dataclass(frozen=True)
@@ -98,7 +96,7 @@ def _bar_scores(image: np.ndarray, points: np.ndarray, normals: np.ndarray, widt
 
 # A thin line: the needle under a film of blood shows only its specular crest. The axis
 # against two points 0.8 widths off (just outside the needle), colours averaged along the
-# line over about 1 mm first (the crest is faint: noise must not make or break it).
+# line over _LINE_SMOOTH_MM first (the crest is faint: noise must not make or break it).
 _LINE_ACROSS = np.array([0.0, -0.8, 0.8])
 _LINE_SMOOTH_MM = 2.0
 # A sample counts toward its line's score up to this many times the least contrast (LED
@@ -205,7 +203,7 @@ def _own_look_span(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarr
     own = np.median(axis[quarter : len(t) - quarter], axis=0)
     background = np.median(sides.reshape(-1, sides.shape[-1]), axis=0)
     contrast = float(np.linalg.norm(own - background))
-    if contrast < _OWN_MIN_CONTRAST:
+    if contrast < MIN_OWN_CONTRAST:
         return lo, hi
     like = np.linalg.norm(axis - own, axis=1) <= 0.5 * contrast
     k = max(1, int(round(0.5 / float(t[1] - t[0]))))
@@ -261,12 +259,6 @@ def _runs(good: np.ndarray, max_gap: int, passable: np.ndarray | None = None) ->
         if len(inside):
             trimmed.append((a + int(inside[0]), a + int(inside[-1])))
     return trimmed
-
-
-def _longest_run(good: np.ndarray, max_gap: int, passable: np.ndarray | None = None) -> tuple[int, int] | None:
-    """First and last index of the longest run of ``good`` samples bridging gaps of at most ``max_gap``."""
-    runs = _runs(good, max_gap, passable)
-    return max(runs, key=lambda r: r[1] - r[0]) if runs else None
 
 
 def search_bar(
@@ -327,16 +319,13 @@ def search_bar(
     reach = 0.5 * float(needle_length_mm) + 1.0
     found = _best_line(image, c, base, w, px_per_mm, reach, max_offset_mm, max_angle_deg, _bar_scores)
     if found is not None:
-        offset, phi, along, b, background = found
+        p0, u, n, along, b, background = found
         threshold = max(0.5 * float(np.percentile(b, 90)), float(min_contrast), _MIN_SIGNAL_RATIO * background)
         good = b >= threshold
-        bridge = int(round(max_gap_mm / _FINE[2]))
-        run = _longest_run(good, bridge)
+        runs = _runs(good, int(round(max_gap_mm / _FINE[2])))
+        run = max(runs, key=lambda r: r[1] - r[0]) if runs else None
         if run is not None and (along[run[1]] - along[run[0]]) >= float(min_length_mm):
-            lo, hi = _across_a_gap(_runs(good, bridge), run[0], run[1], along, float(needle_length_mm), float(max_hidden_gap_mm))
-            u = np.array([math.cos(phi), math.sin(phi)])
-            n = np.array([-u[1], u[0]])
-            p0 = c + offset * float(px_per_mm) * n
+            lo, hi = _across_a_gap(runs, run[0], run[1], along, float(needle_length_mm), float(max_hidden_gap_mm))
             seen = along[lo : hi + 1][good[lo : hi + 1]]
             p0 = p0 + _bar_middle(image, p0, u, n, seen, float(px_per_mm), w) * n
             lo, hi = _own_look_span(image, p0, u, n, along, lo, hi, float(px_per_mm), w, tail_first=float(u @ h) >= 0)
@@ -395,7 +384,7 @@ def search_line(
     min_length_mm : float
         A shorter line is no needle.
     min_contrast : float
-        Nor one fainter than this (colour distance after averaging over 1 mm along it).
+        Nor one fainter than this (colour distance after averaging over 2 mm along it).
     max_gap_mm : float
         Gaps bridged (an LED spot).
     max_hidden_gap_mm : float
@@ -414,13 +403,10 @@ def search_line(
                        cap=_LINE_CAP * float(min_contrast))
     if found is None:
         return None
-    offset, phi, along, signed, background = found
+    p0, u, n, along, signed, background = found
     b = np.maximum(signed, 0.0)  # the crest: lighter than the blood (a dark thread is not it)
     threshold = max(0.25 * float(np.percentile(b, 90)), float(min_contrast), _MIN_SIGNAL_RATIO * background)
     good = b >= threshold
-    u = np.array([math.cos(phi), math.sin(phi)])
-    n = np.array([-u[1], u[0]])
-    p0 = c + offset * float(px_per_mm) * n
     # Where a bright spot lies on the line (the ring light's reflection) the crest is hidden, not absent.
     spot = _bright_spots(image, p0, u, n, along, float(px_per_mm), w)
     bridge = int(round(max_gap_mm / _FINE[2]))
@@ -449,23 +435,23 @@ def search_line(
     # with a dark point the two cancel: a gap up to the averaging's half-width is crossed.
     lit = np.abs(signed) >= threshold
     bevel, skip = int(round(_LINE_BEVEL_MM / step)), int(round(0.5 * _LINE_SMOOTH_MM / step))
-    if float(u @ h) >= 0:
+    forward = float(u @ h) >= 0  # the tip lies at the run's high end
+    if forward:
         beyond = np.flatnonzero(lit[hi + 1 : min(len(along) - 1, hi + 1 + bevel)]) + hi + 1
     else:
-        beyond = (lo - 1 - np.flatnonzero(lit[max(1, lo - bevel) : lo][::-1]))
-    end = hi if float(u @ h) >= 0 else lo
+        beyond = lo - 1 - np.flatnonzero(lit[max(1, lo - bevel) : lo][::-1])
+    end = hi if forward else lo
     for k in beyond:
         if abs(int(k) - end) > skip + 1:
             break
         end = int(k)
-    lo, hi = (lo, end) if float(u @ h) >= 0 else (end, hi)
+    lo, hi = (lo, end) if forward else (end, hi)
     length = float(along[hi] - along[lo])
     ends = np.stack([p0 + along[lo] * float(px_per_mm) * u, p0 + along[hi] * float(px_per_mm) * u])
     if float((ends[1] - ends[0]) @ h) < 0:
         ends = ends[::-1].copy()
     return BarFound(ends_px=ends, length_mm=length, contrast=float(np.median(b[lo : hi + 1][good[lo : hi + 1]])), background=background,
                     thin=True)
-
 
 
 def _bright_spots(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarray, along: np.ndarray, px_per_mm: float,
@@ -508,9 +494,9 @@ def _best_line(image, c, base, w, px_per_mm, reach, max_offset_mm, max_angle_deg
 
     Scores may be signed; lines are judged by their magnitude.
 
-    Returns ``(offset_mm, image_angle, along_mm (T,), scores (T,), background)`` of the best
-    fine line (its scores as ``scores`` gave them), ``background`` the median magnitude of the
-    coarse grid's; None when no line scores.
+    Returns ``(p0 (2,), u (2,), n (2,), along_mm (T,), scores (T,), background)`` of the best
+    fine line ``p0 + along u`` (frame pixels; ``n`` its unit normal; its scores as ``scores``
+    gave them), ``background`` the median magnitude of the coarse grid's; None when no line scores.
     """
 
     def grid(step_o, step_a, step_t, span_o, span_a, centre_o=0.0, centre_a=0.0):
@@ -530,4 +516,7 @@ def _best_line(image, c, base, w, px_per_mm, reach, max_offset_mm, max_angle_deg
     offsets, angles, along, fine = grid(*_FINE, *_FINE_SPAN, centre_o=float(offsets[io]), centre_a=math.degrees(float(angles[ia])))
     line_score = np.minimum(np.abs(fine), cap).sum(axis=-1)
     io, ia = np.unravel_index(int(np.argmax(line_score)), line_score.shape)
-    return float(offsets[io]), base + float(angles[ia]), along, fine[io, ia], background
+    phi = base + float(angles[ia])
+    u = np.array([math.cos(phi), math.sin(phi)])
+    n = np.array([-u[1], u[0]])
+    return c + float(offsets[io]) * float(px_per_mm) * n, u, n, along, fine[io, ia], background

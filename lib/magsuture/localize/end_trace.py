@@ -43,7 +43,7 @@ _HALF = 3
 _DRIFT = 2
 # Below this colour distance between axis and background the needle's own look
 # is noise: no walk (0-441 scale; the bar in a clean scene is 40-120).
-_MIN_OWN_CONTRAST = 12.0
+MIN_OWN_CONTRAST = 12.0
 
 
 @dataclass(frozen=True)
@@ -119,7 +119,7 @@ def _bar_beyond(
     centre = int(np.clip(round(float(bar.mean())), _HALF, n_across - 1 - _HALF))
     own_profile = profile[centre - _HALF : centre + _HALF + 1]
     own = float(np.mean(distinct[centre - _HALF : centre + _HALF + 1]))
-    if own < _MIN_OWN_CONTRAST:
+    if own < MIN_OWN_CONTRAST:
         return None
     out, out_side = colours[n_in:, :n_across], side[n_in:]
     # Every step's profile mismatch and contrast about every possible middle, at once:
@@ -309,7 +309,7 @@ def trace_taper(
     side = 0.5 * (colours[:, 3] + colours[:, 4])
     contrast = np.linalg.norm(colours[:, :3] - side[:, None], axis=2).max(axis=1)
     own = float(np.median(contrast[: len(t_in)]))
-    if own < _MIN_OWN_CONTRAST:
+    if own < MIN_OWN_CONTRAST:
         return 0.0
     beyond = contrast[len(t_in) :] / own
     below = np.flatnonzero(beyond < min_contrast)

@@ -483,11 +483,11 @@ def _bar_estimate(
     theta = float(heading_from_points_mm(ends_mm[0], ends_mm[1]))
     why = f"no needle (or a scrap of one) in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
     center, basis = ends_mm.mean(axis=0), CenterBasis.BOTH
+    # The crest of a needle under blood stops where the bevel begins (1-2 mm short of the point, which
+    # shows only in some light), and plainly at the tail: placed from the tail, the end the
+    # expectation's heading calls it. A shorter line may have lost any part of the needle: its
+    # midpoint, a partial view.
     if found.thin and found.length_mm >= config.needle_length_mm - _THIN_BEVEL_SHORTFALL_MM:
-        # The crest of a needle under blood stops where the bevel begins (1-2 mm short of the point, which
-        # shows only in some light), and plainly at the tail: placed from the tail, the end the
-        # expectation's heading calls it.
-        # A shorter line may have lost any part of the needle: its midpoint, a partial view.
         center = ends_mm[0] + 0.5 * config.needle_length_mm * np.array([math.cos(theta), math.sin(theta)])
         basis = CenterBasis.TAIL
         why += " (a thin line, the needle under blood: placed from its tail)"

@@ -267,17 +267,11 @@ def place_long_view(m: Measurement, prior_center_mm: np.ndarray, needle_length_m
     span = _seen_span(m)
     if span is None or span[1] - span[0] <= needle_length_mm + LONG_SLACK_MM:
         return m
-    lo_seen, hi_seen = span
-    u = np.array([math.cos(m.theta), math.sin(m.theta)])
-    c = np.asarray(m.center_mm, dtype=float)
-    half = 0.5 * needle_length_mm
-    prior = float((np.asarray(prior_center_mm, dtype=float) - c) @ u)
-    from_tip = abs(hi_seen - (prior + half)) < abs(lo_seen - (prior - half))
-    center = c + (hi_seen - half) * u if from_tip else c + (lo_seen + half) * u
-    keep, other = ("tip", "tail") if from_tip else ("tail", "tip")
-    note = (f"{hi_seen - lo_seen:.1f} mm seen, longer than the needle: placed from the {keep}, which agrees with the "
+    off_tail, off_tip = _ends_off_prior(m, span, prior_center_mm, needle_length_mm)
+    keep, other = ("tip", "tail") if off_tip < off_tail else ("tail", "tip")
+    note = (f"{span[1] - span[0]:.1f} mm seen, longer than the needle: placed from the {keep}, which agrees with the "
             f"prediction (something lies in line beyond the {other})")
-    return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
+    return _placed_from(m, span, keep, needle_length_mm, note)
 
 
 def place_from_agreeing_end(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
@@ -310,19 +304,30 @@ def place_from_agreeing_end(m: Measurement, prior_center_mm: np.ndarray, needle_
     span = _seen_span(m)
     if span is None or m.basis != "both" or span[1] - span[0] >= needle_length_mm - slack_mm:
         return m
-    lo_seen, hi_seen = span
-    u = np.array([math.cos(m.theta), math.sin(m.theta)])
-    c = np.asarray(m.center_mm, dtype=float)
-    half = 0.5 * needle_length_mm
-    prior = float((np.asarray(prior_center_mm, dtype=float) - c) @ u)
-    off_tail, off_tip = abs(lo_seen - (prior - half)), abs(hi_seen - (prior + half))
+    off_tail, off_tip = _ends_off_prior(m, span, prior_center_mm, needle_length_mm)
     if min(off_tail, off_tip) > tolerance_mm:
         return m
     keep = "tail" if off_tail <= off_tip else "tip"
-    center = c + (lo_seen + half) * u if keep == "tail" else c + (hi_seen - half) * u
-    note = (f"{hi_seen - lo_seen:.1f} mm seen, its {keep} {min(off_tail, off_tip):.2f} mm from where the prediction puts it: "
+    note = (f"{span[1] - span[0]:.1f} mm seen, its {keep} {min(off_tail, off_tip):.2f} mm from where the prediction puts it: "
             f"placed from the {keep}")
-    return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
+    return _placed_from(m, span, keep, needle_length_mm, note)
+
+
+def _ends_off_prior(m: Measurement, span: tuple[float, float], prior_center_mm: np.ndarray, needle_length_mm: float) -> tuple[float, float]:
+    """How far (mm, along the axis) the view's tail-side and tip-side ends lie from where the prior puts the needle's."""
+    u = np.array([math.cos(m.theta), math.sin(m.theta)])
+    prior = float((np.asarray(prior_center_mm, dtype=float) - np.asarray(m.center_mm, dtype=float)) @ u)
+    half = 0.5 * needle_length_mm
+    return abs(span[0] - (prior - half)), abs(span[1] - (prior + half))
+
+
+def _placed_from(m: Measurement, span: tuple[float, float], keep: str, needle_length_mm: float, note: str) -> Measurement:
+    """``m`` with its centre placed from the visible end ``keep`` (tail or tip) and the known length."""
+    u = np.array([math.cos(m.theta), math.sin(m.theta)])
+    half = 0.5 * needle_length_mm
+    along = span[0] + half if keep == "tail" else span[1] - half
+    return replace(m, center_mm=np.asarray(m.center_mm, dtype=float) + along * u, basis=keep,
+                   reason="; ".join(x for x in (m.reason, note) if x))
 
 
 def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
