@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magsuture.localize.end_trace import MIN_OWN_CONTRAST, extend_tip, trace_ends
+from magsuture.localize.end_trace import OWN_LOOK_SIDES_WIDTHS, extend_tip, own_look_start, trace_ends
 from magsuture.localize.sampling import sample_colours
 
 __all__ = ["BarFound", "search_bar", "search_line"]
@@ -185,32 +185,23 @@ def _own_look_span(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarr
 
     The bar test asks only that the line differ from the background: a thread as wide as
     the needle's interior, leaving the tail in line, passes it, and the run goes on along
-    it (a black thread behind a light steel needle). The needle's own axis colour is the
-    median over the run's middle half; the run's tail end (the first sample when
-    ``tail_first``, else the last) is moved inward to the first 0.5 mm whose axis lies
-    within half the needle's contrast to the background of that colour. The tip end is
-    left alone: no thread leaves it, and its bevel looks unlike the middle. The trace
-    then goes on from there only as far as the bar still looks like the needle.
+    it (a black thread behind a light steel needle). The run's tail end (the first sample
+    when ``tail_first``, else the last) is moved inward as
+    :func:`~magsuture.localize.end_trace.own_look_start` finds; the tip end is left alone.
+    The trace then goes on from there only as far as the bar still looks like the needle.
     """
     t = along[lo : hi + 1]
-    if len(t) < 8:
+    if len(t) < 2:
         return lo, hi
-    across = np.array([0.0, -1.5, 1.5]) * width_px
+    across = np.array((0.0,) + OWN_LOOK_SIDES_WIDTHS) * width_px
     pts = p0 + (t[:, None, None] * px_per_mm) * u + across[None, :, None] * n
     col = sample_colours(image, pts).astype(np.float32).reshape(len(t), len(across), -1)
-    axis, sides = col[:, 0], col[:, 1:]
-    quarter = len(t) // 4
-    own = np.median(axis[quarter : len(t) - quarter], axis=0)
-    background = np.median(sides.reshape(-1, sides.shape[-1]), axis=0)
-    contrast = float(np.linalg.norm(own - background))
-    if contrast < MIN_OWN_CONTRAST:
+    if not tail_first:
+        col = col[::-1]
+    j = own_look_start(col[:, 0], col[:, 1:], float(t[1] - t[0]))
+    if j is None:
         return lo, hi
-    like = np.linalg.norm(axis - own, axis=1) <= 0.5 * contrast
-    k = max(1, int(round(0.5 / float(t[1] - t[0]))))
-    steady = np.flatnonzero(np.convolve(like.astype(float), np.ones(k), mode="valid") >= k)  # k alike from index j on
-    if not len(steady):
-        return lo, hi
-    return (lo + int(steady[0]), hi) if tail_first else (lo, lo + int(steady[-1]) + k - 1)
+    return (lo + j, hi) if tail_first else (lo, hi - j)
 
 
 def _across_a_gap(runs: list[tuple[int, int]], lo: int, hi: int, along: np.ndarray, needle_length_mm: float, max_gap_mm: float,

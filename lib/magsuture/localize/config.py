@@ -113,6 +113,10 @@ class LocalizerConfig:
         Before the end check, follow the needle's bar in the frame along the fitted
         line beyond each visible end (:mod:`magsuture.localize.end_trace`; not in
         the paper): the mask often stops short of an end the frame shows.
+    end_trace_thread_cut : bool
+        Before the trace, move the mask's tail end in to where its axis looks like the
+        needle's middle (:func:`~magsuture.localize.end_trace.cut_thread_tail`): the mask
+        often goes on along the suture thread that leaves the tail in line.
     end_trace_min_contrast : float
         A traced sample is the needle's where its axis differs from the background
         by at least this fraction of the needle's own contrast (0.5) ...
@@ -176,6 +180,7 @@ class LocalizerConfig:
     end_check_saturation: float = 0.3
     end_check_max_shortfall_mm: float = 8.0
     end_trace: bool = True
+    end_trace_thread_cut: bool = True
     end_trace_min_contrast: float = 0.5
     end_trace_max_mismatch: float = 0.5
     end_trace_max_gap_mm: float = 1.0

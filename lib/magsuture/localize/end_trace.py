@@ -29,7 +29,7 @@ import numpy as np
 
 from magsuture.localize.sampling import sample_colours
 
-__all__ = ["TracedEnd", "trace_end", "trace_ends", "trace_taper", "extend_tip"]
+__all__ = ["TracedEnd", "trace_end", "trace_ends", "trace_taper", "extend_tip", "own_look_start", "cut_thread_tail"]
 
 # The needle's own look is taken 1.5-5 mm inside the end, as in the end check.
 _INSIDE_MM = (-5.0, -1.5)
@@ -342,3 +342,98 @@ def extend_tip(
     ext = min(trace_taper(image, tip, out, px_per_mm, needle_width_mm), room)
     ends[tip_index] = tip + ext * float(px_per_mm) * out / max(float(np.hypot(*out)), 1e-12)
     return ends
+
+
+# A thread is cut from the tail only where the axis has looked like the needle's middle
+# for this long (a speck of light on the thread is no needle).
+_OWN_LOOK_STEADY_MM = 0.5
+# The background beside the axis when judging the needle's own look, in needle widths.
+OWN_LOOK_SIDES_WIDTHS = (-1.5, 1.5)
+
+
+def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float) -> int | None:
+    """Where, walking in from the tail end, the axis starts to look like the needle's middle.
+
+    Parameters
+    ----------
+    axis : numpy.ndarray, shape (N, C)
+        Colours on the axis, sampled ``step_mm`` apart from the tail end inward.
+    sides : numpy.ndarray, shape (N, M, C)
+        Colours of the background beside each axis sample.
+    step_mm : float
+
+    Returns
+    -------
+    int or None
+        The first index from which the axis stays within half the needle's contrast of the
+        needle's own axis colour (the median over the middle half) for 0.5 mm; None when the
+        samples are too few, the needle's own look is noise (contrast below
+        :data:`MIN_OWN_CONTRAST`), or nowhere steady.
+    """
+    axis = np.asarray(axis, dtype=np.float32)
+    if len(axis) < 8:
+        return None
+    quarter = len(axis) // 4
+    own = np.median(axis[quarter : len(axis) - quarter], axis=0)
+    background = np.median(np.asarray(sides, dtype=np.float32).reshape(-1, axis.shape[-1]), axis=0)
+    contrast = float(np.linalg.norm(own - background))
+    if contrast < MIN_OWN_CONTRAST:
+        return None
+    like = np.linalg.norm(axis - own, axis=1) <= 0.5 * contrast
+    k = max(1, int(round(_OWN_LOOK_STEADY_MM / float(step_mm))))
+    steady = np.flatnonzero(np.convolve(like.astype(float), np.ones(k), mode="valid") >= k)
+    return int(steady[0]) if len(steady) else None
+
+
+def cut_thread_tail(
+    image: np.ndarray,
+    ends_px: np.ndarray,
+    tail_index: int,
+    px_per_mm: float,
+    needle_width_mm: float,
+    *,
+    step_mm: float = 0.1,
+) -> tuple[np.ndarray, float]:
+    """Move the tail end in to where the axis looks like the needle's middle.
+
+    The suture thread leaves the needle's tail in line with it, and a mask (or a bar
+    test, which asks only that a line differ from the background) often goes on along
+    it: the view is then longer at the tail by a piece of thread. The thread's colour
+    is not the needle's, whose axis is its specular line. The tip end is left alone:
+    no thread leaves it, and its bevel looks unlike the middle.
+
+    Parameters
+    ----------
+    image : numpy.ndarray, uint8, shape (H, W, 3) or (H, W)
+    ends_px : array_like, shape (2, 2)
+        The visible ends, frame pixels.
+    tail_index : int
+        Which of them is the tail (0 or 1).
+    px_per_mm, needle_width_mm : float
+    step_mm : float
+        Sampling step along the axis.
+
+    Returns
+    -------
+    ends_px : numpy.ndarray, shape (2, 2)
+        In the order given, the tail moved inward (or unchanged).
+    cut_mm : float
+        How far the tail moved.
+    """
+    ends = np.asarray(ends_px, dtype=float).reshape(2, 2).copy()
+    tail, tip = ends[tail_index], ends[1 - tail_index]
+    length_px = float(np.hypot(*(tip - tail)))
+    k = float(px_per_mm)
+    if length_px < 1e-9:
+        return ends, 0.0
+    u = (tip - tail) / length_px
+    n = np.array([-u[1], u[0]])
+    t = np.arange(0.0, length_px / k + 1e-9, float(step_mm))
+    across = np.array((0.0,) + OWN_LOOK_SIDES_WIDTHS) * float(needle_width_mm) * k
+    pts = tail + (t[:, None, None] * k) * u + across[None, :, None] * n
+    col = sample_colours(image, pts).astype(np.float32).reshape(len(t), len(across), -1)
+    j = own_look_start(col[:, 0], col[:, 1:], float(step_mm))
+    if not j:
+        return ends, 0.0
+    ends[tail_index] = tail + float(t[j]) * k * u
+    return ends, float(t[j])

@@ -31,7 +31,7 @@ from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.correction import CenterBasis, bits_reverse, correct_pose
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
-from magsuture.localize.end_trace import extend_tip, trace_ends
+from magsuture.localize.end_trace import cut_thread_tail, extend_tip, trace_ends
 from magsuture.localize.expectation import Expectation, expectation_region, expected_segment_net, near_segment
 from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
@@ -325,6 +325,14 @@ def analyse_mask(
 
     ends_net = np.stack([end_lo, end_hi])
     ends_px = geometry.net_to_frame(ends_net)
+    if config.end_trace and config.end_trace_thread_cut and frame_bgr is not None:
+        # A mask that goes on along the thread leaving the tail ends on it: the tail is the
+        # expected needle's (a closed loop's prior) or else the one the direction bits name.
+        if expected_axis is not None:
+            tail_i = 0 if float((ends_net[1] - ends_net[0]) @ np.asarray(expected_axis[0], dtype=float)) >= 0 else 1
+        else:
+            tail_i = 1 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 0
+        ends_px, _ = cut_thread_tail(frame_bgr, ends_px, tail_i, geometry.dish.px_per_mm, config.needle_diameter_mm)
     if config.end_trace and frame_bgr is not None:
         ends_px, _ = trace_ends(
             frame_bgr,
