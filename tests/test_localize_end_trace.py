@@ -166,3 +166,71 @@ def test_the_bevel_is_followed_to_the_point_at_the_tip_only():
     # At the tail the thread goes on beyond a bevel's length: not a point.
     assert trace_taper(img, ends[0], -d, PPM, W) == 0.0
 
+
+
+def test_a_thread_is_cut_from_the_tail_and_the_needle_is_left_alone():
+    from magsuture.localize.end_trace import cut_thread_tail
+
+    theta = math.radians(-25.0)
+    img, tip, tail = scene([1.0, -2.0], theta, thread_mm=10.0, thread_width_mm=0.45 * W)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    on_thread = tail - 4.0 * PPM * d
+    out, cut = cut_thread_tail(img, np.stack([tip, on_thread]), 1, PPM, W)
+    assert 3.6 <= cut <= 4.4
+    assert abs(along_mm(out[1], tail, d)) <= 0.3
+    np.testing.assert_array_equal(out[0], tip)  # the tip end is never moved
+    # A view that ends at the needle's own tail is not cut, nor one with the thread named the tip.
+    same, none = cut_thread_tail(img, np.stack([tip, tail]), 1, PPM, W)
+    assert none <= 0.2
+    _, at_tip = cut_thread_tail(img, np.stack([on_thread, tip]), 1, PPM, W)
+    assert at_tip == 0.0
+
+
+@settings(max_examples=20, deadline=None)
+@given(theta=st.floats(-math.pi, math.pi), on_thread_mm=st.floats(1.0, 6.0))
+def test_the_cut_tail_lies_at_the_needles_tail(theta, on_thread_mm):
+    from magsuture.localize.end_trace import cut_thread_tail
+
+    img, tip, tail = scene([0.0, 1.0], theta, thread_mm=8.0, thread_width_mm=0.45 * W)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    out, _ = cut_thread_tail(img, np.stack([tail - on_thread_mm * PPM * d, tip]), 0, PPM, W)
+    assert abs(along_mm(out[0], tail, d)) <= 0.3
+
+
+def thread_mask(center_mm, theta, thread_mm, geometry):
+    """A network mask that marks the needle and ``thread_mm`` of thread behind its tail, needle-wide."""
+    h = np.array([math.cos(theta), math.sin(theta)])
+    tip = np.asarray(center_mm, float) + 0.5 * L * h
+    tail = np.asarray(center_mm, float) - (0.5 * L + thread_mm) * h
+    a, b = geometry.mm_to_net(tail), geometry.mm_to_net(tip)
+    u = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-u[1], u[0]]) * geometry.length_mm_to_net_px(W) / 2
+    mask = np.zeros((geometry.input_size, geometry.input_size), np.float32)
+    cv2.fillPoly(mask, [np.round(np.array([a + n, b + n, b - n, a - n]) * 256).astype(np.int32)], 1.0, shift=8)
+    return mask
+
+
+@pytest.mark.parametrize("theta_deg", [12.0, -75.0, 160.0])
+def test_the_pipeline_does_not_place_the_needle_on_its_thread(theta_deg):
+    from magsuture.frames import direction_bits
+    from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
+
+    geo = NetGeometry.around(DISH, 256)
+    center, theta = np.array([2.0, -3.0]), math.radians(theta_deg)
+    # The thread is 4 mm long in the frame, all of it marked: nothing beyond its end tells it from a tail.
+    img, _, _ = scene(center, theta, thread_mm=4.0, thread_width_mm=0.45 * W)
+    mask = thread_mask(center, theta, 4.0, geo)
+    up, left = direction_bits(theta)
+    bits = np.array([float(up), float(left), 1.0, 1.0])
+    cfg = LocalizerConfig(input_size=256)
+    rng = np.random.default_rng(0)
+    est = analyse_mask(mask, bits, geo, cfg, rng=rng, frame_bgr=img).estimate
+    assert est.detected and np.linalg.norm(est.center_mm - center) < 0.3
+    uncut = analyse_mask(mask, bits, geo, LocalizerConfig(input_size=256, end_trace_thread_cut=False), rng=rng, frame_bgr=img).estimate
+    assert np.linalg.norm(uncut.center_mm - center) > 1.5
+    # With an expectation the tail is the expected needle's, whatever the direction bits say.
+    wrong = np.array([1.0 - up, 1.0 - left, 1.0, 1.0])
+    tail_px, tip_px = (geo.mm_to_net(p) for p in needle_endpoints(center, theta, L)[::-1])
+    axis = (tip_px - tail_px, math.radians(16.0))
+    expected = analyse_mask(mask, wrong, geo, cfg, rng=rng, frame_bgr=img, expected_axis=axis).estimate
+    assert np.linalg.norm(expected.center_mm - center) < 0.3
