@@ -224,13 +224,18 @@ def test_the_pipeline_does_not_place_the_needle_on_its_thread(theta_deg):
     bits = np.array([float(up), float(left), 1.0, 1.0])
     cfg = LocalizerConfig(input_size=256)
     rng = np.random.default_rng(0)
-    est = analyse_mask(mask, bits, geo, cfg, rng=rng, frame_bgr=img).estimate
-    assert est.detected and np.linalg.norm(est.center_mm - center) < 0.3
-    uncut = analyse_mask(mask, bits, geo, LocalizerConfig(input_size=256, end_trace_thread_cut=False), rng=rng, frame_bgr=img).estimate
-    assert np.linalg.norm(uncut.center_mm - center) > 1.5
-    # With an expectation the tail is the expected needle's, whatever the direction bits say.
-    wrong = np.array([1.0 - up, 1.0 - left, 1.0, 1.0])
     tail_px, tip_px = (geo.mm_to_net(p) for p in needle_endpoints(center, theta, L)[::-1])
     axis = (tip_px - tail_px, math.radians(16.0))
+    est = analyse_mask(mask, bits, geo, cfg, rng=rng, frame_bgr=img, expected_axis=axis).estimate
+    assert est.detected and np.linalg.norm(est.center_mm - center) < 0.3
+    off = LocalizerConfig(input_size=256, end_trace_thread_cut=False)
+    uncut = analyse_mask(mask, bits, geo, off, rng=rng, frame_bgr=img, expected_axis=axis).estimate
+    assert np.linalg.norm(uncut.center_mm - center) > 1.5
+    # The tail is the expected needle's, whatever the direction bits say.
+    wrong = np.array([1.0 - up, 1.0 - left, 1.0, 1.0])
     expected = analyse_mask(mask, wrong, geo, cfg, rng=rng, frame_bgr=img, expected_axis=axis).estimate
     assert np.linalg.norm(expected.center_mm - center) < 0.3
+    # Without an expectation nothing is cut (offline the bits' tail is too often the tip).
+    offline = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(1), frame_bgr=img).estimate
+    plain = analyse_mask(mask, bits, geo, off, rng=np.random.default_rng(1), frame_bgr=img).estimate
+    np.testing.assert_allclose(offline.center_mm, plain.center_mm)

@@ -114,9 +114,12 @@ class LocalizerConfig:
         line beyond each visible end (:mod:`magsuture.localize.end_trace`; not in
         the paper): the mask often stops short of an end the frame shows.
     end_trace_thread_cut : bool
-        Before the trace, move the mask's tail end in to where its axis looks like the
+        With an expectation (a closed loop's prior, which says which end is the tail),
+        before the trace, move the mask's tail end in to where its axis looks like the
         needle's middle (:func:`~magsuture.localize.end_trace.cut_thread_tail`): the mask
-        often goes on along the suture thread that leaves the tail in line.
+        often goes on along the suture thread that leaves the tail in line. Not without
+        one: offline, with the tail taken from the direction bits, it measured worse on
+        ``make eval`` (raw centre RMS A 0.45 -> 0.55 mm, D incorrect 28 -> 36%).
     end_trace_min_contrast : float
         A traced sample is the needle's where its axis differs from the background
         by at least this fraction of the needle's own contrast (0.5) ...

@@ -325,13 +325,11 @@ def analyse_mask(
 
     ends_net = np.stack([end_lo, end_hi])
     ends_px = geometry.net_to_frame(ends_net)
-    if config.end_trace and config.end_trace_thread_cut and frame_bgr is not None:
-        # A mask that goes on along the thread leaving the tail ends on it: the tail is the
-        # expected needle's (a closed loop's prior) or else the one the direction bits name.
-        if expected_axis is not None:
-            tail_i = 0 if float((ends_net[1] - ends_net[0]) @ np.asarray(expected_axis[0], dtype=float)) >= 0 else 1
-        else:
-            tail_i = 1 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 0
+    if config.end_trace and config.end_trace_thread_cut and frame_bgr is not None and expected_axis is not None:
+        # A mask that goes on along the thread leaving the tail ends on it. Only where an
+        # expectation (a closed loop's prior) says which end is the tail: the direction bits
+        # name the wrong one in 5-15% of frames, and there the cut takes the bevel.
+        tail_i = 0 if float((ends_net[1] - ends_net[0]) @ np.asarray(expected_axis[0], dtype=float)) >= 0 else 1
         ends_px, _ = cut_thread_tail(frame_bgr, ends_px, tail_i, geometry.dish.px_per_mm, config.needle_diameter_mm)
     if config.end_trace and frame_bgr is not None:
         ends_px, _ = trace_ends(
