@@ -211,6 +211,19 @@ def test_a_needle_under_blood_is_placed_from_its_tail_by_the_localizer():
     assert not off.process(img, 0, 0.0, expect=Expectation(center, theta, 5.0, 30.0)).raw.detected
 
 
+def test_a_needle_under_blood_with_its_tail_hidden_is_placed_from_its_tip():
+    # A thicker film over the tail: the line runs from 2.5 mm inside the tail to the bevel, then the point.
+    # Placed from its tail, as when the crest stops short of the point, it would be 2.5 mm ahead.
+    theta = math.radians(-4.0)
+    center = np.array([3.0, -2.0])
+    img, _, _ = blood_scene(center, theta, line_mm=(L / 2 - 2.5, L / 2), bevel_mm=1.5)
+    loc = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256), rng=np.random.default_rng(0))
+    h = np.array([math.cos(theta), math.sin(theta)])
+    seen = loc.process(img, 0, 0.0, expect=Expectation(center - 0.4 * h + np.array([0.0, 0.5]), theta + math.radians(3.0), 5.0, 30.0)).raw
+    assert seen.detected and seen.basis == "tip" and "placed from its tip" in seen.reason
+    assert np.linalg.norm(seen.center_mm - center) < 0.6  # the ends of a line averaged along it blur by up to 0.6 mm
+
+
 @pytest.mark.parametrize("theta_deg", [0.0, 160.0])
 def test_the_thin_line_is_followed_over_the_darker_bevel_to_the_point(theta_deg):
     theta = math.radians(theta_deg)

@@ -452,6 +452,9 @@ class _Search(NamedTuple):
 
 # A thin line (the needle under blood) this much shorter than the needle has lost only the bevel.
 _THIN_BEVEL_SHORTFALL_MM = 3.0
+# Such a line is placed from its tip only when the tip lies nearer where it is expected than the
+# tail by this much (the crest usually stops short of the point; the tail shows plainly).
+_THIN_TIP_MARGIN_MM = 1.0
 
 
 def _bar_estimate(
@@ -464,8 +467,10 @@ def _bar_estimate(
     ends: shorter than the needle, it is a partial view to a caller that knows more
     (the loop places it from its prediction, or from the end away from the tissue when
     the other lies at it). A thin line (the needle under blood) within 3 mm of the
-    needle's length is placed from its tail instead, ``basis`` tail: its crest stops
-    short of the point. The heading is the expected one's sense of the found axis.
+    needle's length is placed from the end the expectation agrees with instead
+    (``basis`` tail, or tip where the tip agrees better by 1 mm): its crest stops short
+    of the point, or blood hides the tail. The heading is the expected one's sense of
+    the found axis.
     """
     dish = geometry.dish
     tail, tip = expect.segment_mm(config.needle_length_mm)
@@ -489,14 +494,20 @@ def _bar_estimate(
     theta = float(heading_from_points_mm(ends_mm[0], ends_mm[1]))
     why = f"no needle (or a scrap of one) in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
     center, basis = ends_mm.mean(axis=0), CenterBasis.BOTH
-    # The crest of a needle under blood stops where the bevel begins (1-2 mm short of the point, which
-    # shows only in some light), and plainly at the tail: placed from the tail, the end the
-    # expectation's heading calls it. A shorter line may have lost any part of the needle: its
-    # midpoint, a partial view.
+    # A line within a bevel's length of the needle's has lost one end's last millimetres: the
+    # crest of a needle under blood stops where the bevel begins (the point shows only in some
+    # light), or a thicker film hides the tail. It is placed from the end that lies where the
+    # expectation puts that end, the tail unless the tip agrees better by more than the
+    # margin. A shorter line may have lost any part of the needle: its midpoint, a partial view.
     if found.thin and found.length_mm >= config.needle_length_mm - _THIN_BEVEL_SHORTFALL_MM:
-        center = ends_mm[0] + 0.5 * config.needle_length_mm * np.array([math.cos(theta), math.sin(theta)])
-        basis = CenterBasis.TAIL
-        why += " (a thin line, the needle under blood: placed from its tail)"
+        u = np.array([math.cos(theta), math.sin(theta)])
+        off_tail = abs(float((ends_mm[0] - tail) @ u))
+        off_tip = abs(float((ends_mm[1] - tip) @ u))
+        if off_tip + _THIN_TIP_MARGIN_MM < off_tail:
+            center, basis, end = ends_mm[1] - 0.5 * config.needle_length_mm * u, CenterBasis.TIP, "tip"
+        else:
+            center, basis, end = ends_mm[0] + 0.5 * config.needle_length_mm * u, CenterBasis.TAIL, "tail"
+        why += f" (a thin line, the needle under blood: placed from its {end}, {min(off_tail, off_tip):.1f} mm from the expected one)"
     estimate = PoseEstimate.from_mm(
         dish,
         center,
