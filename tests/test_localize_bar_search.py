@@ -257,3 +257,11 @@ def test_a_thread_as_wide_as_the_needles_interior_is_not_taken_for_its_tail():
     assert found is not None and not found.thin
     assert np.linalg.norm(found.ends_px[0] - tail) / PPM < 0.4
     assert np.linalg.norm(found.ends_px[1] - tip) / PPM < 0.4
+    # Asked along the turned heading (a reversed track), the thread is still cut from the tail,
+    # which now lies ahead; the ends come ordered along the heading asked.
+    turned = search_bar(img, c_px, -h_px, PPM, W, L, tip_ahead=False)
+    assert turned is not None
+    assert np.linalg.norm(turned.ends_px[1] - tail) / PPM < 0.4 and np.linalg.norm(turned.ends_px[0] - tip) / PPM < 0.4
+    # Told the tip lies behind when it lies ahead, the thread is not cut: the bevel end is looked at instead.
+    wrong = search_bar(img, c_px, -h_px, PPM, W, L)
+    assert wrong is not None and np.linalg.norm(wrong.ends_px[1] - tail) / PPM > 3.0

@@ -224,18 +224,73 @@ def test_the_pipeline_does_not_place_the_needle_on_its_thread(theta_deg):
     bits = np.array([float(up), float(left), 1.0, 1.0])
     cfg = LocalizerConfig(input_size=256)
     rng = np.random.default_rng(0)
-    tail_px, tip_px = (geo.mm_to_net(p) for p in needle_endpoints(center, theta, L)[::-1])
-    axis = (tip_px - tail_px, math.radians(16.0))
-    est = analyse_mask(mask, bits, geo, cfg, rng=rng, frame_bgr=img, expected_axis=axis).estimate
+    tail_net = geo.mm_to_net(needle_endpoints(center, theta, L)[1])
+    est = analyse_mask(mask, bits, geo, cfg, rng=rng, frame_bgr=img, expected_tail=tail_net).estimate
     assert est.detected and np.linalg.norm(est.center_mm - center) < 0.3
     off = LocalizerConfig(input_size=256, end_trace_thread_cut=False)
-    uncut = analyse_mask(mask, bits, geo, off, rng=rng, frame_bgr=img, expected_axis=axis).estimate
+    uncut = analyse_mask(mask, bits, geo, off, rng=rng, frame_bgr=img, expected_tail=tail_net).estimate
     assert np.linalg.norm(uncut.center_mm - center) > 1.5
     # The tail is the expected needle's, whatever the direction bits say.
     wrong = np.array([1.0 - up, 1.0 - left, 1.0, 1.0])
-    expected = analyse_mask(mask, wrong, geo, cfg, rng=rng, frame_bgr=img, expected_axis=axis).estimate
+    expected = analyse_mask(mask, wrong, geo, cfg, rng=rng, frame_bgr=img, expected_tail=tail_net).estimate
     assert np.linalg.norm(expected.center_mm - center) < 0.3
     # Without an expectation nothing is cut (offline the bits' tail is too often the tip).
     offline = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(1), frame_bgr=img).estimate
     plain = analyse_mask(mask, bits, geo, off, rng=np.random.default_rng(1), frame_bgr=img).estimate
     np.testing.assert_allclose(offline.center_mm, plain.center_mm)
+
+
+class PlantedNetwork:
+    """A network that marks a fixed mask and says both ends are visible with the given heading bits."""
+
+    def __init__(self, mask, bits):
+        self.mask, self.bits = mask, bits
+
+    def __call__(self, batch):
+        n = batch.shape[0]
+        return np.repeat(self.mask[None, None], n, axis=0), np.tile(np.asarray(self.bits, np.float32)[None], (n, 1))
+
+
+def test_a_turned_expectation_still_cuts_the_thread_from_the_physical_tail():
+    # A reversed track asks along the heading turned by 180 deg: its tail is where the tip is.
+    from magsuture.frames import direction_bits
+    from magsuture.localize import Expectation, Localizer, LocalizerConfig, NetGeometry
+
+    geo = NetGeometry.around(DISH, 256)
+    center, theta = np.array([-1.0, 2.0]), math.radians(30.0)
+    img, _, _ = scene(center, theta, thread_mm=4.0, thread_width_mm=0.45 * W)
+    up, left = direction_bits(theta + math.pi)  # the network names the tail the tip
+    runner = PlantedNetwork(thread_mask(center, theta, 4.0, geo), [float(up), float(left), 1.0, 1.0])
+
+    def centre(turned):
+        loc = Localizer(DISH, runner, LocalizerConfig(input_size=256, tracking=False), rng=np.random.default_rng(0))
+        return loc.process(img, 0, 0.0, expect=Expectation(center, theta + math.pi, 5.0, 16.0, turned=turned)).raw.center_mm
+
+    assert np.linalg.norm(centre(True) - center) < 0.3
+    assert np.linalg.norm(centre(False) - center) > 1.5  # the cut looked at the tip, which has no thread
+
+
+def test_nothing_is_cut_from_a_faint_needle_under_blood():
+    # Under a film of blood the needle's axis differs from the blood by ~25 and its colour wanders
+    # along it by half that: the look cannot tell a thread from the needle's own tail there.
+    from magsuture.localize.end_trace import THREAD_CUT_MIN_CONTRAST, cut_thread_tail, own_look_start
+    from magsuture.localize.sampling import sample_colours
+
+    theta = math.radians(8.0)
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = (120, 29, 28)
+    tip, tail = (DISH.mm_to_px(p) for p in needle_endpoints(np.array([0.0, 1.0]), theta, L))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    bar(img, tail, tip, W, (97, 24, 21))
+    bar(img, tail, tail + 3.0 * PPM * d, W, (84, 27, 19))  # the tail's last 3 mm under a thicker film
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    out, cut = cut_thread_tail(img, np.stack([tail, tip]), 0, PPM, W)
+    assert cut == 0.0
+    np.testing.assert_array_equal(out[0], tail)
+    # The look alone, with the floor for telling a bar from the background, would cut it.
+    t = np.arange(0.0, L, 0.1)
+    n = np.array([-d[1], d[0]])
+    pts = tail + (t[:, None, None] * PPM) * d + np.array([0.0, -1.5, 1.5])[None, :, None] * W * PPM * n
+    col = sample_colours(img, pts).astype(np.float32).reshape(len(t), 3, -1)
+    assert own_look_start(col[:, 0], col[:, 1:], 0.1) >= 25
+    assert own_look_start(col[:, 0], col[:, 1:], 0.1, min_contrast=THREAD_CUT_MIN_CONTRAST) is None

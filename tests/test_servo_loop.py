@@ -205,6 +205,10 @@ def test_a_reversed_track_tells_the_localizer_where_to_look_in_its_own_sense(tmp
     later = [(e, th) for (e, th), t in zip(sensor.pairs, log.log["t_s"]) if t > acquired + 0.1 and e is not None]
     assert len(later) > 100
     assert max(abs(math.remainder(e.theta - th, 2 * math.pi)) for e, th in later) < math.radians(2.0)
+    # And it says so: the needle's thread and bevel lie at the other ends of that heading.
+    assert all(e.turned for e, _ in later)
+    before = [e for (e, _), t in zip(sensor.pairs, log.log["t_s"]) if t < acquired and e is not None]
+    assert before and not any(e.turned for e in before)
 
 
 class _StaticLookAlike(GroundTruthSensor):

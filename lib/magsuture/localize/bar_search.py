@@ -270,6 +270,7 @@ def search_bar(
     min_line_length_mm: float = 12.0,
     min_line_contrast: float = 5.0,
     max_line_gap_mm: float = 2.0,
+    tip_ahead: bool = True,
 ) -> BarFound | None:
     """Look for the needle's bar on lines near the expected axis, then for its thin line.
 
@@ -301,6 +302,10 @@ def search_bar(
         When no bar is found, look for the needle's thin line (:func:`search_line`).
     min_line_length_mm, min_line_contrast, max_line_gap_mm : float
         Its :func:`search_line` limits.
+    tip_ahead : bool
+        The needle's tip lies ahead along ``heading_px`` (False: the heading is turned
+        from the needle's own). The thread is cut from the end behind, the bevel
+        followed at the end ahead; the ends are ordered along the heading either way.
 
     Returns
     -------
@@ -319,12 +324,12 @@ def search_bar(
             lo, hi = _across_a_gap(runs, run[0], run[1], along, float(needle_length_mm), float(max_hidden_gap_mm))
             seen = along[lo : hi + 1][good[lo : hi + 1]]
             p0 = p0 + _bar_middle(image, p0, u, n, seen, float(px_per_mm), w) * n
-            lo, hi = _own_look_span(image, p0, u, n, along, lo, hi, float(px_per_mm), w, tail_first=float(u @ h) >= 0)
+            lo, hi = _own_look_span(image, p0, u, n, along, lo, hi, float(px_per_mm), w, tail_first=(float(u @ h) >= 0) == tip_ahead)
             ends = np.stack([p0 + along[lo] * float(px_per_mm) * u, p0 + along[hi] * float(px_per_mm) * u])
             ends, _ = trace_ends(image, ends, float(px_per_mm), float(needle_width_mm), float(needle_length_mm))
             if float((ends[1] - ends[0]) @ h) < 0:
                 ends = ends[::-1].copy()
-            ends = extend_tip(image, ends, 1, float(px_per_mm), float(needle_width_mm), float(needle_length_mm))
+            ends = extend_tip(image, ends, 1 if tip_ahead else 0, float(px_per_mm), float(needle_width_mm), float(needle_length_mm))
             contrast = float(np.median(b[lo : hi + 1]))
             return BarFound(ends_px=ends, length_mm=float(np.hypot(*(ends[1] - ends[0]))) / float(px_per_mm), contrast=contrast,
                             background=background)
@@ -332,7 +337,7 @@ def search_bar(
         return None
     return search_line(image, center_px, heading_px, px_per_mm, needle_width_mm, needle_length_mm, max_offset_mm=max_offset_mm,
                        max_angle_deg=max_angle_deg, min_length_mm=min_line_length_mm, min_contrast=min_line_contrast,
-                       max_gap_mm=max_line_gap_mm)
+                       max_gap_mm=max_line_gap_mm, tip_ahead=tip_ahead)
 
 
 def search_line(
@@ -349,6 +354,7 @@ def search_line(
     min_contrast: float = 5.0,
     max_gap_mm: float = 2.0,
     max_hidden_gap_mm: float = 7.0,
+    tip_ahead: bool = True,
 ) -> BarFound | None:
     """Look for the needle's thin line near the expected axis: the needle under a film of blood.
 
@@ -381,6 +387,8 @@ def search_line(
     max_hidden_gap_mm : float
         Parts beyond wider gaps join while the whole fits the needle (the longest part
         must be half ``min_length_mm``), as in :func:`search_bar`.
+    tip_ahead : bool
+        Where the bevel is followed, as :func:`search_bar`.
 
     Returns
     -------
@@ -426,7 +434,7 @@ def search_line(
     # with a dark point the two cancel: a gap up to the averaging's half-width is crossed.
     lit = np.abs(signed) >= threshold
     bevel, skip = int(round(_LINE_BEVEL_MM / step)), int(round(0.5 * _LINE_SMOOTH_MM / step))
-    forward = float(u @ h) >= 0  # the tip lies at the run's high end
+    forward = (float(u @ h) >= 0) == tip_ahead  # the tip lies at the run's high end
     if forward:
         beyond = np.flatnonzero(lit[hi + 1 : min(len(along) - 1, hi + 1 + bevel)]) + hi + 1
     else:

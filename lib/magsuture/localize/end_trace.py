@@ -349,9 +349,14 @@ def extend_tip(
 _OWN_LOOK_STEADY_MM = 0.5
 # The background beside the axis when judging the needle's own look, in needle widths.
 OWN_LOOK_SIDES_WIDTHS = (-1.5, 1.5)
+# A mask's tail is cut only where the needle stands out this much from the background: under a
+# film of blood (contrast 20-30) the needle's colour varies along it by as much as it differs,
+# and a cut there measured 0.3-12 mm off real tails (servo scene B seed 2). A dyed thread
+# behind a plain needle: contrast ~110.
+THREAD_CUT_MIN_CONTRAST = 3.0 * MIN_OWN_CONTRAST
 
 
-def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float) -> int | None:
+def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float, *, min_contrast: float = MIN_OWN_CONTRAST) -> int | None:
     """Where, walking in from the tail end, the axis starts to look like the needle's middle.
 
     Parameters
@@ -361,14 +366,17 @@ def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float) -> int |
     sides : numpy.ndarray, shape (N, M, C)
         Colours of the background beside each axis sample.
     step_mm : float
+    min_contrast : float
+        Below this colour distance between the needle's own axis colour and the
+        background the look is too faint to tell anything apart by.
 
     Returns
     -------
     int or None
         The first index from which the axis stays within half the needle's contrast of the
         needle's own axis colour (the median over the middle half) for 0.5 mm; None when the
-        samples are too few, the needle's own look is noise (contrast below
-        :data:`MIN_OWN_CONTRAST`), or nowhere steady.
+        samples are too few, the needle's own look is too faint (contrast below
+        ``min_contrast``), or nowhere steady.
     """
     axis = np.asarray(axis, dtype=np.float32)
     if len(axis) < 8:
@@ -377,7 +385,7 @@ def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float) -> int |
     own = np.median(axis[quarter : len(axis) - quarter], axis=0)
     background = np.median(np.asarray(sides, dtype=np.float32).reshape(-1, axis.shape[-1]), axis=0)
     contrast = float(np.linalg.norm(own - background))
-    if contrast < MIN_OWN_CONTRAST:
+    if contrast < float(min_contrast):
         return None
     like = np.linalg.norm(axis - own, axis=1) <= 0.5 * contrast
     k = max(1, int(round(_OWN_LOOK_STEADY_MM / float(step_mm))))
@@ -400,7 +408,10 @@ def cut_thread_tail(
     test, which asks only that a line differ from the background) often goes on along
     it: the view is then longer at the tail by a piece of thread. The thread's colour
     is not the needle's, whose axis is its specular line. The tip end is left alone:
-    no thread leaves it, and its bevel looks unlike the middle.
+    no thread leaves it, and its bevel looks unlike the middle. Nothing is cut where the
+    needle is faint (its contrast to the background below
+    :data:`THREAD_CUT_MIN_CONTRAST`), nor a piece whose median colour lies within half
+    that contrast of the needle's own.
 
     Parameters
     ----------
@@ -432,8 +443,15 @@ def cut_thread_tail(
     across = np.array((0.0,) + OWN_LOOK_SIDES_WIDTHS) * float(needle_width_mm) * k
     pts = tail + (t[:, None, None] * k) * u + across[None, :, None] * n
     col = sample_colours(image, pts).astype(np.float32).reshape(len(t), len(across), -1)
-    j = own_look_start(col[:, 0], col[:, 1:], float(step_mm))
+    axis, sides = col[:, 0], col[:, 1:]
+    j = own_look_start(axis, sides, float(step_mm), min_contrast=THREAD_CUT_MIN_CONTRAST)
     if not j:
+        return ends, 0.0
+    # The piece cut must look unlike the needle as a whole, not only sample by sample.
+    quarter = len(t) // 4
+    own = np.median(axis[quarter : len(t) - quarter], axis=0)
+    contrast = float(np.linalg.norm(own - np.median(sides.reshape(-1, sides.shape[-1]), axis=0)))
+    if float(np.linalg.norm(np.median(axis[:j], axis=0) - own)) <= 0.5 * contrast:
         return ends, 0.0
     ends[tail_index] = tail + float(t[j]) * k * u
     return ends, float(t[j])

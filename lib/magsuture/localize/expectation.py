@@ -41,12 +41,18 @@ class Expectation:
     max_angle_deg : float or None
         A line found at a larger angle to the expected axis (a look-alike crossing the
         expected needle) is set aside and the search goes on among the other pixels.
+    turned : bool
+        The heading points from the needle's tip to its tail: a caller whose localizer
+        names the tail its tip asks in the localizer's sense (a closed loop's reversed
+        track). What belongs to one physical end, the thread at the tail and the bevel
+        at the tip, is then looked for at the other end of the heading.
     """
 
     center_mm: np.ndarray
     theta: float
     radius_mm: float
     max_angle_deg: float | None = None
+    turned: bool = False
 
     def __post_init__(self) -> None:
         c = np.asarray(self.center_mm, dtype=float).reshape(-1)

@@ -197,6 +197,7 @@ def analyse_mask(
     frame_bgr: np.ndarray | None = None,
     allowed: np.ndarray | None = None,
     expected_axis: tuple[np.ndarray, float] | None = None,
+    expected_tail: np.ndarray | None = None,
 ) -> MaskAnalysis:
     """The localization and error-correction steps of one mask, with intermediate results.
 
@@ -224,6 +225,10 @@ def analyse_mask(
         a found line may make with it: a line further off (a look-alike crossing the
         expected needle) is set aside with its inliers and RANSAC runs again on the
         rest, up to ``_MAX_AXIS_REFITS`` times.
+    expected_tail : numpy.ndarray, shape (2,), optional
+        Where the expected needle's tail lies, network pixels (the physical tail, where the
+        thread leaves it): the found end nearer it is cut back from the thread
+        (``config.end_trace_thread_cut``). Without it nothing is cut.
 
     Returns
     -------
@@ -325,11 +330,12 @@ def analyse_mask(
 
     ends_net = np.stack([end_lo, end_hi])
     ends_px = geometry.net_to_frame(ends_net)
-    if config.end_trace and config.end_trace_thread_cut and frame_bgr is not None and expected_axis is not None:
+    if config.end_trace and config.end_trace_thread_cut and frame_bgr is not None and expected_tail is not None:
         # A mask that goes on along the thread leaving the tail ends on it. Only where an
         # expectation (a closed loop's prior) says which end is the tail: the direction bits
         # name the wrong one in 5-15% of frames, and there the cut takes the bevel.
-        tail_i = 0 if float((ends_net[1] - ends_net[0]) @ np.asarray(expected_axis[0], dtype=float)) >= 0 else 1
+        to_tail = np.linalg.norm(ends_net - np.asarray(expected_tail, dtype=float), axis=1)
+        tail_i = int(np.argmin(to_tail))
         ends_px, _ = cut_thread_tail(frame_bgr, ends_px, tail_i, geometry.dish.px_per_mm, config.needle_diameter_mm)
     if config.end_trace and frame_bgr is not None:
         ends_px, _ = trace_ends(
@@ -443,11 +449,13 @@ def localize_mask(
 
 
 class _Search(NamedTuple):
-    """Where an expectation lets the localizer look: a pixel region, optionally an axis, and the expectation."""
+    """Where an expectation lets the localizer look: a pixel region, optionally an axis, the expectation,
+    and where it puts the needle's physical tail (network pixels)."""
 
     region: np.ndarray
     axis: tuple[np.ndarray, float] | None
     expect: Expectation | None = None
+    tail: np.ndarray | None = None
 
 
 # A thin line (the needle under blood) this much shorter than the needle has lost only the bevel.
@@ -487,6 +495,7 @@ def _bar_estimate(
         min_length_mm=config.bar_search_min_length_mm,
         thin_line=config.bar_search_thin_line,
         min_line_length_mm=config.bar_search_min_line_mm,
+        tip_ahead=not expect.turned,
     )
     if found is None:
         return None
@@ -497,17 +506,19 @@ def _bar_estimate(
     # A line within a bevel's length of the needle's has lost one end's last millimetres: the
     # crest of a needle under blood stops where the bevel begins (the point shows only in some
     # light), or a thicker film hides the tail. It is placed from the end that lies where the
-    # expectation puts that end, the tail unless the tip agrees better by more than the
-    # margin. A shorter line may have lost any part of the needle: its midpoint, a partial view.
+    # expectation puts that end, the physical tail unless the tip agrees better by more than
+    # the margin. A shorter line may have lost any part of the needle: its midpoint, a partial view.
     if found.thin and found.length_mm >= config.needle_length_mm - _THIN_BEVEL_SHORTFALL_MM:
         u = np.array([math.cos(theta), math.sin(theta)])
-        off_tail = abs(float((ends_mm[0] - tail) @ u))
-        off_tip = abs(float((ends_mm[1] - tip) @ u))
-        if off_tip + _THIN_TIP_MARGIN_MM < off_tail:
-            center, basis, end = ends_mm[1] - 0.5 * config.needle_length_mm * u, CenterBasis.TIP, "tip"
+        off = (abs(float((ends_mm[0] - tail) @ u)), abs(float((ends_mm[1] - tip) @ u)))  # along the heading
+        physical_tail = 1 if expect.turned else 0
+        keep = 1 - physical_tail if off[1 - physical_tail] + _THIN_TIP_MARGIN_MM < off[physical_tail] else physical_tail
+        if keep == 0:
+            center, basis = ends_mm[0] + 0.5 * config.needle_length_mm * u, CenterBasis.TAIL
         else:
-            center, basis, end = ends_mm[0] + 0.5 * config.needle_length_mm * u, CenterBasis.TAIL, "tail"
-        why += f" (a thin line, the needle under blood: placed from its {end}, {min(off_tail, off_tip):.1f} mm from the expected one)"
+            center, basis = ends_mm[1] - 0.5 * config.needle_length_mm * u, CenterBasis.TIP
+        end = "tail" if keep == physical_tail else "tip"
+        why += f" (a thin line, the needle under blood: placed from its {end}, {off[keep]:.1f} mm from the expected one)"
     estimate = PoseEstimate.from_mm(
         dish,
         center,
@@ -688,7 +699,7 @@ class Localizer:
         a frame in which no needle was found is looked at again turned by 90 degrees. Only
         an expectation's region and lines along its axis (``search``) are considered, in both.
         """
-        limits = {} if search is None else {"allowed": search.region, "expected_axis": search.axis}
+        limits = {} if search is None else {"allowed": search.region, "expected_axis": search.axis, "expected_tail": search.tail}
         analysis = analyse_mask(output[0], output[1], self.geometry, self.config, bias=self.bias, rng=self.rng, frame_bgr=frame_bgr, **limits)
         if self.config.rotate_retry and net_input is not None and analysis.estimate.status in _RETRY_STATUSES:
             t0 = time.perf_counter()
@@ -780,11 +791,9 @@ class Localizer:
         return expectation_region(self.geometry, expect, self.config.needle_length_mm)
 
     def _search(self, expect: Expectation) -> _Search:
-        axis = None
-        if expect.max_angle_deg is not None:
-            tail, tip = expected_segment_net(self.geometry, expect, self.config.needle_length_mm)
-            axis = (tip - tail, math.radians(expect.max_angle_deg))
-        return _Search(self.expected_region(expect), axis, expect)
+        tail, tip = expected_segment_net(self.geometry, expect, self.config.needle_length_mm)
+        axis = None if expect.max_angle_deg is None else (tip - tail, math.radians(expect.max_angle_deg))
+        return _Search(self.expected_region(expect), axis, expect, tip if expect.turned else tail)
 
     def roi_window(self) -> tuple[slice, slice] | None:
         """Rows and columns (network-input pixels) of the next frame's region of interest, or None.

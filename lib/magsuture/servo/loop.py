@@ -365,7 +365,7 @@ def run_servo(
             if track_reversed and expect is not None:
                 # The localizer's heading is the loop's turned by 180 deg: tell it where to look in its own sense
                 # (a needle found in the frame itself takes the expectation's sense).
-                expect = replace(expect, theta=float(expect.theta) + math.pi)
+                expect = replace(expect, theta=float(expect.theta) + math.pi, turned=True)
             measurement = measure(frame, t, expect)
             if track_reversed:
                 measurement = measurement.reversed()
