@@ -294,3 +294,28 @@ def test_nothing_is_cut_from_a_faint_needle_under_blood():
     col = sample_colours(img, pts).astype(np.float32).reshape(len(t), 3, -1)
     assert own_look_start(col[:, 0], col[:, 1:], 0.1) >= 25
     assert own_look_start(col[:, 0], col[:, 1:], 0.1, min_contrast=THREAD_CUT_MIN_CONTRAST) is None
+
+
+def test_a_needle_wide_dark_stretch_at_the_tail_is_the_needle_not_a_thread():
+    # A thicker film of blood over the tail's last 4 mm darkens the needle there, as wide as the
+    # needle: as unlike its lit middle as a dark thread, but no thread (those are 0.2-0.45 mm wide).
+    from magsuture.localize.end_trace import cut_thread_tail
+
+    theta = math.radians(-12.0)
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = (150, 120, 100)
+    tip, tail = (DISH.mm_to_px(p) for p in needle_endpoints(np.array([1.0, -1.0]), theta, L))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    bar(img, tail, tip, W, (200, 200, 205))
+    bar(img, tail, tail + 4.0 * PPM * d, W, (40, 40, 60))
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    _, cut = cut_thread_tail(img, np.stack([tail, tip]), 0, PPM, W)
+    assert cut == 0.0
+    # A thread as dark, 0.3 mm wide, in line behind the same needle is cut off.
+    img2 = np.empty_like(img)
+    img2[:] = (150, 120, 100)
+    bar(img2, tail - 4.0 * PPM * d, tail, 0.3, (40, 40, 60))
+    bar(img2, tail, tip, W, (200, 200, 205))
+    img2 = cv2.GaussianBlur(img2, (0, 0), 0.8)
+    out, cut2 = cut_thread_tail(img2, np.stack([tail - 4.0 * PPM * d, tip]), 0, PPM, W)
+    assert cut2 == pytest.approx(4.0, abs=0.4) and abs(along_mm(out[0], tail, d)) <= 0.4

@@ -401,6 +401,7 @@ def cut_thread_tail(
     needle_width_mm: float,
     *,
     step_mm: float = 0.1,
+    max_cut_mm: float | None = None,
 ) -> tuple[np.ndarray, float]:
     """Move the tail end in to where the axis looks like the needle's middle.
 
@@ -411,7 +412,8 @@ def cut_thread_tail(
     no thread leaves it, and its bevel looks unlike the middle. Nothing is cut where the
     needle is faint (its contrast to the background below
     :data:`THREAD_CUT_MIN_CONTRAST`), nor a piece whose median colour lies within half
-    that contrast of the needle's own.
+    that contrast of the needle's own, nor one as wide as the needle (its own body,
+    lit or filmed differently there: under blood the needle's look changes along it).
 
     Parameters
     ----------
@@ -423,6 +425,9 @@ def cut_thread_tail(
     px_per_mm, needle_width_mm : float
     step_mm : float
         Sampling step along the axis.
+    max_cut_mm : float, optional
+        A cut longer than this is not made (the look then tells a lit part of the needle
+        from the rest, not a thread from the needle).
 
     Returns
     -------
@@ -445,7 +450,7 @@ def cut_thread_tail(
     col = sample_colours(image, pts).astype(np.float32).reshape(len(t), len(across), -1)
     axis, sides = col[:, 0], col[:, 1:]
     j = own_look_start(axis, sides, float(step_mm), min_contrast=THREAD_CUT_MIN_CONTRAST)
-    if not j:
+    if not j or (max_cut_mm is not None and float(t[j]) > float(max_cut_mm)):
         return ends, 0.0
     # The piece cut must look unlike the needle as a whole, not only sample by sample.
     quarter = len(t) // 4
@@ -453,5 +458,34 @@ def cut_thread_tail(
     contrast = float(np.linalg.norm(own - np.median(sides.reshape(-1, sides.shape[-1]), axis=0)))
     if float(np.linalg.norm(np.median(axis[:j], axis=0) - own)) <= 0.5 * contrast:
         return ends, 0.0
+    if not _narrower_than_the_needle(image, tail, u, n, t[:j], k, float(needle_width_mm)):
+        return ends, 0.0  # needle-wide: the needle's own body, lit or filmed differently there
     ends[tail_index] = tail + float(t[j]) * k * u
     return ends, float(t[j])
+
+
+# Across the piece to be cut: where a thread would lie (its middle may be off the fitted axis by a
+# few tenths of a needle width) and where only the needle reaches (its edge is at +-0.5 widths).
+_PIECE_CORE_WIDTHS = (0.0, -0.3, 0.3)
+_PIECE_EDGE_WIDTHS = (-0.45, 0.45)
+# A piece is narrower than the needle when on one side, at the needle's edge, it differs from the
+# background by at most this fraction of how much its core does.
+_NARROW_EDGE_FRACTION = 0.3
+
+
+def _narrower_than_the_needle(image: np.ndarray, tail: np.ndarray, u: np.ndarray, n: np.ndarray, t: np.ndarray,
+                              px_per_mm: float, needle_width_mm: float) -> bool:
+    """Whether the piece ``tail + t u`` (t in mm) is a line narrower than the needle (a thread).
+
+    Threads are 0.2-0.45 mm wide against the needle's 0.72 mm: near the needle's edge, on at
+    least one side, a thread's piece shows the background, while the needle's own body (dark
+    under a film of blood, say) still differs from it there on both sides.
+    """
+    offsets = np.array(_PIECE_CORE_WIDTHS + _PIECE_EDGE_WIDTHS + OWN_LOOK_SIDES_WIDTHS) * needle_width_mm * px_per_mm
+    pts = tail + (np.asarray(t)[:, None, None] * px_per_mm) * u + offsets[None, :, None] * n
+    col = np.median(sample_colours(image, pts).astype(np.float32).reshape(len(t), len(offsets), -1), axis=0)
+    background = col[-len(OWN_LOOK_SIDES_WIDTHS):].mean(axis=0)
+    off = np.linalg.norm(col - background, axis=1)
+    core = float(off[: len(_PIECE_CORE_WIDTHS)].max())
+    edge = float(off[len(_PIECE_CORE_WIDTHS) : len(_PIECE_CORE_WIDTHS) + len(_PIECE_EDGE_WIDTHS)].min())
+    return edge <= _NARROW_EDGE_FRACTION * core
