@@ -272,6 +272,28 @@ def test_a_localization_that_does_not_move_with_the_currents_stops_the_loop(tmp_
     np.testing.assert_array_equal(driver.applied_A, 0.0)
 
 
+class _BrokenStaticLookAlike(_StaticLookAlike):
+    """The still edge, with every 5th view 4 mm off it (rejected as a jump: the track is broken now and then)."""
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        if int(round(t_s * 30)) % 5 == 4:
+            return replace(m, center_mm=m.center_mm + np.array([4.0, 0.0]))
+        return m
+
+
+def test_a_look_alike_whose_track_is_broken_by_rejected_views_is_still_caught(tmp_path):
+    # The stillness window runs on through the rejected views (in servo scene D seed 3 such a track,
+    # broken every few ticks, followed the tissue's edge for 10 s while the needle went 20 mm on).
+    safety = SafetyConfig(max_tracking_error_mm=40.0, acquire_frames=0, reseed_frames=0)
+    result, log, driver, _ = _run(tmp_path, sensor=_BrokenStaticLookAlike(), safety=safety, plant=PlantConfig(),
+                                  polarity=PolarityConfig(static_threshold=None), controller=TipController(RIG, MSX_CONTROL))
+    assert result.code == Status.LOCALIZATION_UNRESPONSIVE and "moved 0.00 mm" in result.reason
+    assert result.t_s == pytest.approx(safety.still_window_s, abs=2.5 / 30)
+    assert np.any(log.log["status"][:-1] == int(Status.REJECTED_JUMP))
+    _assert_zeroed_last(log, Status.LOCALIZATION_UNRESPONSIVE)
+
+
 def _stronger_friction(factor):
     base = PlantConfig()
     return replace(base, **{name: factor * getattr(base, name) for name in (

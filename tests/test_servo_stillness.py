@@ -74,14 +74,44 @@ def test_a_turn_alone_is_not_judged():
     assert _run(check, _currents(0.0, 10.0 * W_SLIDE), _still(300)) == (None, None)
 
 
-def test_a_gap_in_the_trusted_ticks_restarts_the_window():
+def test_untrusted_ticks_between_trusted_ones_do_not_restart_the_window():
+    # A look-alike whose track is broken now and then by a rejected view (every 4th tick): the
+    # window runs on through them and the still pose is stopped as if every tick were trusted.
+    check = StillnessCheck(RIG, window_s=2.0, min_predicted_mm=1.0, max_fraction=0.3, friction_margin=1.5)
+    currents = _currents(5.0 * V_SLIDE)
+    previous, stopped = None, None
+    for k in range(200):
+        observed = None if k % 4 == 3 else (C0, TH0)
+        stop = check.update(k * DT, previous, observed)
+        if stop is not None:
+            stopped = k
+            break
+        previous = (C0, TH0, currents, k * DT)  # the pose steered by: the trusted one, or the same predicted
+    assert stopped == 60 and "moved 0.00 mm" in stop.reason
+
+
+def test_a_gap_longer_than_the_window_restarts_it():
+    check = StillnessCheck(RIG, window_s=2.0, min_predicted_mm=1.0, max_fraction=0.3, friction_margin=1.5)
+    currents = _currents(5.0 * V_SLIDE)
+    previous = None
+    for k in range(40):
+        assert check.update(k * DT, previous, (C0, TH0)) is None
+        previous = (C0, TH0, currents, k * DT)
+    for k in range(40, 105):  # 65 ticks without a trusted one (the loop's stale timeout would have stopped it)
+        assert check.update(k * DT, previous, None) is None
+        previous = (C0, TH0, currents, k * DT)
+    stops = [k for k in range(105, 200) if check.update(k * DT, (C0, TH0, currents, (k - 1) * DT), (C0, TH0)) is not None]
+    assert stops[0] == 105 + 60
+
+
+def test_no_pose_before_restarts_the_window():
     check = StillnessCheck(RIG, window_s=2.0, min_predicted_mm=1.0, max_fraction=0.3, friction_margin=1.5)
     currents = _currents(5.0 * V_SLIDE)
     previous = None
     for k in range(50):
         assert check.update(k * DT, previous, (C0, TH0)) is None
         previous = (C0, TH0, currents, k * DT)
-    # Tick 50 was not trusted: tick 51 starts a new window, full 2 s later.
+    # Tick 50 had no pose to steer by: tick 51 starts a new window, full 2 s later.
     previous, stops = None, []
     for k in range(51, 200):
         stop = check.update(k * DT, previous, (C0, TH0))

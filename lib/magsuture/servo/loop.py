@@ -425,11 +425,15 @@ def run_servo(
                     track_reversed = not track_reversed
                     event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
                           "heading turned by 180 deg (the path starts at the tip)", t)
+            still_stop = None
+            if stillness and verdict is not None and verdict.stop is None and verdict.center_mm is not None:
+                # Every tick adds the motion its currents cause; only trusted ones are judged.
+                seen = (verdict.center_mm, float(verdict.theta)) if verdict.trusted else None
+                still_stop = stillness.update(t, pose_for_prediction, seen)
             if verdict is not None and trusted_before is not None and verdict.stop is None and verdict.trusted:
                 # Only between two trusted ticks: a coasted pose is the model's own guess.
                 c0, th0, i0, tp = trusted_before
                 evidence = monitor.update((c0, th0), i0, t - tp, (verdict.center_mm, float(verdict.theta)))
-                still_stop = stillness.update(t, trusted_before, (verdict.center_mm, float(verdict.theta))) if stillness else None
                 if still_stop is not None:
                     verdict = replace(verdict, stop=still_stop)
                 elif evidence.unresponsive:
@@ -448,8 +452,8 @@ def run_servo(
                     event(Status.POLARITY_REVERSED,
                           f"tip and tail swapped: the needle moved against the currents' prediction "
                           f"(evidence {-polarity.threshold:g} reached); heading turned by 180 deg", t)
-            elif verdict is not None and verdict.trusted and verdict.stop is None and stillness:
-                stillness.update(t, None, (verdict.center_mm, float(verdict.theta)))  # a window starts here
+            elif still_stop is not None:
+                verdict = replace(verdict, stop=still_stop)
             ref = reference(0.0 if t_path0 is None else t - t_path0)
             last["ref"] = ref.position_mm
             true_center = getattr(frame, "true_center_mm", None)

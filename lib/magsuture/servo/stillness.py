@@ -7,8 +7,9 @@ command, and still sees it stand: a real needle would have broken free long
 before. Per tick the dipole model cannot tell: the needle moves a few hundredths
 of a millimetre per tick, far below the localization noise, and friction holds
 it for a while after a slow command. Over a window of a couple of seconds it
-can. This check sums, over a window of consecutive trusted ticks, the motion of
-the needle's centre that the model predicts for the applied currents with the
+can. This check sums, over a window that begins and ends on trusted ticks (the
+ticks between may be rejected views or misses), the motion of the needle's
+centre that the model predicts for the applied currents with the
 rig's *breakaway* friction, times a margin for a rig whose friction is stronger
 than calibrated (``friction_scale = breakaway_ratio * friction_margin``: the least
 a needle at rest certainly does; a command below that predicts nothing),
@@ -49,7 +50,7 @@ class StillnessCheck:
     rig : Rig
         The dipole model and its friction.
     window_s : float
-        Length of the window of consecutive trusted ticks, seconds.
+        Length of the window, seconds, from one trusted tick to another.
     min_predicted_mm : float
         Least predicted motion of the centre over the window for the check to judge.
     max_fraction : float
@@ -64,12 +65,12 @@ class StillnessCheck:
         self.window_s = float(window_s)
         self.min_predicted_mm = float(min_predicted_mm)
         self.max_fraction = float(max_fraction)
-        # Per trusted tick: (time, its centre (2,), the model's least move of the centre since the tick before (2,)).
+        # Per tick: (time, its trusted centre (2,) or None, the model's least move of the centre since the tick before (2,)).
         self._ticks: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._moved_predicted = np.zeros(2)  # the sum of the moves of every tick after the window's first
 
     def reset(self) -> None:
-        """Start a new window (after a gap in the trusted ticks, or when the track's polarity changed)."""
+        """Start a new window (after a long gap in the trusted ticks, or when the track's polarity changed)."""
         self._ticks.clear()
         self._moved_predicted = np.zeros(2)
 
@@ -77,24 +78,29 @@ class StillnessCheck:
         self,
         t_s: float,
         previous: tuple[np.ndarray, float, np.ndarray, float] | None,
-        observed: tuple[np.ndarray, float],
+        observed: tuple[np.ndarray, float] | None,
     ) -> Stop | None:
-        """Add a trusted tick; a stop when the window shows a needle that does not move as it must.
+        """Add a tick; a stop when the window shows a needle that does not move as it must.
 
         Parameters
         ----------
         t_s : float
             This tick's loop time.
         previous : (center_mm (2,), theta, currents_A (K,), t_s) or None
-            The trusted tick before, with the currents applied since; None when the
-            tick before was not trusted (the window restarts here).
-        observed : (center_mm (2,), theta)
-            This tick's trusted pose, its polarity continuous with ``previous``.
+            The pose the loop steered by on the tick before (trusted or predicted) and the
+            currents applied since; None when there was none (the window restarts here).
+        observed : (center_mm (2,), theta) or None
+            This tick's trusted pose, its polarity continuous with ``previous``; None when
+            the tick was not trusted (a rejected jump, a missed frame). Such ticks add the
+            motion the currents cause but are not judged: a look-alike whose track is broken
+            now and then by rejected views is still judged over the trusted ticks around
+            them. A gap without a trusted tick longer than the window restarts it.
         """
-        center = np.asarray(observed[0], dtype=float)
-        if previous is None:
+        center = None if observed is None else np.asarray(observed[0], dtype=float)
+        if previous is None or not self._ticks:
             self.reset()
-            self._ticks.append((float(t_s), center, np.zeros(2)))
+            if center is not None:
+                self._ticks.append((float(t_s), center, np.zeros(2)))
             return None
         c0, th0, currents, t0 = previous
         predicted, _ = predict_pose(self.rig, c0, th0, currents, float(t_s) - float(t0), friction_scale=self.friction_scale)
@@ -102,9 +108,19 @@ class StillnessCheck:
         self._ticks.append((float(t_s), center, step))
         self._moved_predicted = self._moved_predicted + step
         full = self.window_s - 1e-6  # loop times are sums of float periods
-        while len(self._ticks) > 2 and t_s - self._ticks[1][0] >= full:
-            self._ticks.popleft()
-            self._moved_predicted = self._moved_predicted - self._ticks[0][2]  # the new first tick's move is before the window
+        if center is None:
+            last_seen = max(t for t, c, _ in self._ticks if c is not None)
+            if t_s - last_seen > self.window_s:
+                self.reset()
+            return None
+        while True:
+            # The window starts at a trusted tick: drop what lies before the next one while that still spans it.
+            nxt = next((j for j in range(1, len(self._ticks)) if self._ticks[j][1] is not None), None)
+            if nxt is None or t_s - self._ticks[nxt][0] < full:
+                break
+            for _ in range(nxt):
+                self._ticks.popleft()
+                self._moved_predicted = self._moved_predicted - self._ticks[0][2]  # the new first tick's move is before the window
         t_first, center_first, _ = self._ticks[0]
         span = t_s - t_first
         if span < full:
