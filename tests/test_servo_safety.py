@@ -179,7 +179,27 @@ def test_rejected_measurements_that_agree_with_each_other_re_seed_the_track():
         statuses.append(v.status)
     assert statuses[:4] == [Status.REJECTED_JUMP] * 4 and statuses[4] == Status.OK
     np.testing.assert_allclose(v.center_mm, [3.4, 0.0])
-    assert any(code == Status.LOCALIZATION_RESEEDED and "5 measurements in a row" in why for code, why in v.events)
+    assert any(code == Status.LOCALIZATION_RESEEDED and "5 rejected measurements in a row" in why for code, why in v.events)
+
+
+@pytest.mark.parametrize("anchored", [False, True], ids=["partial views between", "whole views between"])
+def test_partial_views_placed_from_the_prediction_do_not_break_a_row_of_rejected_ones(anchored):
+    # Servo scene C seed 1 near the path's end: the needle slid on 2-3 mm while partial views,
+    # placed from the prediction, held the estimate back; the views that saw it whole were rejected
+    # as jumps, one between two partial views each time, and the run went stale.
+    s = SafetySupervisor(RIG, SafetyConfig(reseed_frames=5, stale_timeout_s=10.0))
+    s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    predicted = (np.array([0.0, 0.0]), 0.3)
+    u = np.array([math.cos(0.3), math.sin(0.3)])
+    t, reseeded = 0.0, False
+    for k in range(6):
+        t += 0.033
+        whole = s.assess(_m(*(2.6 + 0.05 * k) * u, 0.3), t, predicted)
+        reseeded |= any(code == Status.LOCALIZATION_RESEEDED for code, _ in whole.events)
+        t += 0.033
+        between = s.assess(_m(0.1, 0.0, 0.3), t, predicted, anchored=anchored)  # agrees with the prediction
+        assert between.status == Status.OK
+    assert reseeded != anchored
 
 
 def test_rejected_measurements_that_scatter_never_re_seed():

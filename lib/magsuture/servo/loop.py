@@ -413,7 +413,7 @@ def run_servo(
                     event(Status.NEEDLE_ACQUIRED, step.note, t)
                 else:
                     acquiring = True
-            verdict = supervisor.assess(measurement, t, predicted) if not acquiring else None
+            verdict = supervisor.assess(measurement, t, predicted, anchored=fixes_place) if not acquiring else None
             if verdict is not None and verdict.trusted and fixes_place:
                 along_blind_mm = 0.0
             for code, why in verdict.events if verdict is not None else ():

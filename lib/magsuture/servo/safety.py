@@ -154,6 +154,7 @@ class SafetyConfig:
     reseed_frames : int
         Rejected measurements in a row, each within the jump limits of the one before,
         after which the track is re-seeded on them (0: never; the stale timeout stops the run).
+        Partial views placed from the prediction between them do not break the row.
     reseed_max_mm, reseed_max_deg : float
         A re-seed moves the track at most this far from the prediction; measurements
         further off are another object, however steady.
@@ -323,6 +324,8 @@ class SafetySupervisor:
         measurement: Measurement,
         t_s: float,
         predicted: tuple[np.ndarray, float] | None,
+        *,
+        anchored: bool = True,
     ) -> Assessment:
         """Trust, reject or miss this tick's measurement, and decide on a stop.
 
@@ -333,6 +336,12 @@ class SafetySupervisor:
             Loop time of the tick.
         predicted : (center_mm, theta) or None
             The model's prediction from the last trusted pose (None before the first).
+        anchored : bool
+            Whether the measurement places the needle along its axis on its own. One that
+            does not (a partial view placed from the prediction) cannot contradict the
+            prediction there: trusted, it does not end a streak of rejected views that do
+            agree with each other (a needle that slid on while partial views held the
+            estimate back is re-seeded on the views that see it whole).
         """
         cfg = self.config
         if self._start_t is None:
@@ -355,7 +364,7 @@ class SafetySupervisor:
                     near = jump_mm <= cfg.reseed_max_mm and jump_deg <= cfg.reseed_max_deg
                     if self._consistent_rejection(center, theta, near):
                         events.append((Status.LOCALIZATION_RESEEDED, (
-                            f"track re-seeded: {len(self._rejected)} measurements in a row agree with each other, "
+                            f"track re-seeded: {len(self._rejected)} rejected measurements in a row agree with each other, "
                             f"{jump_mm:.2f} mm / {jump_deg:.1f} deg from the prediction")))
                         self._rejected = []
                     else:
@@ -364,7 +373,7 @@ class SafetySupervisor:
         else:
             status = Status.COASTING
             reason = measurement.reason or "no localization"
-        if status != Status.REJECTED_JUMP:
+        if status != Status.REJECTED_JUMP and (anchored or center is None):
             self._rejected = []
         if center is not None:
             self._last_trusted_t = t_s
