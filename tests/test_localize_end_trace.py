@@ -319,3 +319,29 @@ def test_a_needle_wide_dark_stretch_at_the_tail_is_the_needle_not_a_thread():
     img2 = cv2.GaussianBlur(img2, (0, 0), 0.8)
     out, cut2 = cut_thread_tail(img2, np.stack([tail - 4.0 * PPM * d, tip]), 0, PPM, W)
     assert cut2 == pytest.approx(4.0, abs=0.4) and abs(along_mm(out[0], tail, d)) <= 0.4
+
+
+def test_a_highlight_at_the_tail_is_not_cut_as_thread():
+    # Under blood only the needle's crest shows, a narrow line; where the ring light catches it near
+    # the tail it is lighter than along the rest. Narrow and unlike the middle, but lighter than the
+    # needle's specular axis: a highlight on the needle (dyed threads are darker).
+    from magsuture.localize.end_trace import cut_thread_tail
+
+    theta = math.radians(3.0)
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = (80, 40, 30)
+    tip, tail = (DISH.mm_to_px(p) for p in needle_endpoints(np.array([-2.0, 0.5]), theta, L))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    bar(img, tail, tip, 0.25, (170, 90, 90))  # the crest
+    bar(img, tail, tail + 1.5 * PPM * d, 0.25, (230, 170, 170))  # lit brighter near the tail
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    _, cut = cut_thread_tail(img, np.stack([tail, tip]), 0, PPM, W)
+    assert cut == 0.0
+    # The same piece darker than the crest (a dyed thread) is cut.
+    dark = np.empty_like(img)
+    dark[:] = (80, 40, 30)
+    bar(dark, tail, tip, 0.25, (170, 90, 90))
+    bar(dark, tail, tail + 1.5 * PPM * d, 0.25, (110, 20, 60))
+    dark = cv2.GaussianBlur(dark, (0, 0), 0.8)
+    _, cut_dark = cut_thread_tail(dark, np.stack([tail, tip]), 0, PPM, W)
+    assert cut_dark == pytest.approx(1.5, abs=0.4)

@@ -412,8 +412,10 @@ def cut_thread_tail(
     no thread leaves it, and its bevel looks unlike the middle. Nothing is cut where the
     needle is faint (its contrast to the background below
     :data:`THREAD_CUT_MIN_CONTRAST`), nor a piece whose median colour lies within half
-    that contrast of the needle's own, nor one as wide as the needle (its own body,
-    lit or filmed differently there: under blood the needle's look changes along it).
+    that contrast of the needle's own, nor one lighter than the needle's axis (the
+    axis is the needle's specular line: a lighter piece is a highlight on it; dyed
+    threads are darker), nor one as wide as the needle (its own body, lit or filmed
+    differently there: under blood the needle's look changes along it).
 
     Parameters
     ----------
@@ -456,8 +458,12 @@ def cut_thread_tail(
     quarter = len(t) // 4
     own = np.median(axis[quarter : len(t) - quarter], axis=0)
     contrast = float(np.linalg.norm(own - np.median(sides.reshape(-1, sides.shape[-1]), axis=0)))
-    if float(np.linalg.norm(np.median(axis[:j], axis=0) - own)) <= 0.5 * contrast:
+    piece = np.median(axis[:j], axis=0)
+    if float(np.linalg.norm(piece - own)) <= 0.5 * contrast:
         return ends, 0.0
+    if float(piece.mean()) >= float(own.mean()):
+        return ends, 0.0  # lighter than the needle's specular axis: a highlight on the needle, or an undyed thread
+    # (which looks like the steel and is not told apart here)
     if not _narrower_than_the_needle(image, tail, u, n, t[:j], k, float(needle_width_mm)):
         return ends, 0.0  # needle-wide: the needle's own body, lit or filmed differently there
     ends[tail_index] = tail + float(t[j]) * k * u
