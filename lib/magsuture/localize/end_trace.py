@@ -356,6 +356,14 @@ OWN_LOOK_SIDES_WIDTHS = (-1.5, 1.5)
 THREAD_CUT_MIN_CONTRAST = 3.0 * MIN_OWN_CONTRAST
 
 
+def _own_look(axis: np.ndarray, sides: np.ndarray) -> tuple[np.ndarray, float]:
+    """The needle's own axis colour (the median over the middle half) and its distance to the background."""
+    quarter = len(axis) // 4
+    own = np.median(axis[quarter : len(axis) - quarter], axis=0)
+    background = np.median(np.asarray(sides, dtype=np.float32).reshape(-1, axis.shape[-1]), axis=0)
+    return own, float(np.linalg.norm(own - background))
+
+
 def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float, *, min_contrast: float = MIN_OWN_CONTRAST) -> int | None:
     """Where, walking in from the tail end, the axis starts to look like the needle's middle.
 
@@ -381,10 +389,7 @@ def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float, *, min_c
     axis = np.asarray(axis, dtype=np.float32)
     if len(axis) < 8:
         return None
-    quarter = len(axis) // 4
-    own = np.median(axis[quarter : len(axis) - quarter], axis=0)
-    background = np.median(np.asarray(sides, dtype=np.float32).reshape(-1, axis.shape[-1]), axis=0)
-    contrast = float(np.linalg.norm(own - background))
+    own, contrast = _own_look(axis, sides)
     if contrast < float(min_contrast):
         return None
     like = np.linalg.norm(axis - own, axis=1) <= 0.5 * contrast
@@ -401,7 +406,6 @@ def cut_thread_tail(
     needle_width_mm: float,
     *,
     step_mm: float = 0.1,
-    max_cut_mm: float | None = None,
 ) -> tuple[np.ndarray, float]:
     """Move the tail end in to where the axis looks like the needle's middle.
 
@@ -427,9 +431,6 @@ def cut_thread_tail(
     px_per_mm, needle_width_mm : float
     step_mm : float
         Sampling step along the axis.
-    max_cut_mm : float, optional
-        A cut longer than this is not made (the look then tells a lit part of the needle
-        from the rest, not a thread from the needle).
 
     Returns
     -------
@@ -452,18 +453,17 @@ def cut_thread_tail(
     col = sample_colours(image, pts).astype(np.float32).reshape(len(t), len(across), -1)
     axis, sides = col[:, 0], col[:, 1:]
     j = own_look_start(axis, sides, float(step_mm), min_contrast=THREAD_CUT_MIN_CONTRAST)
-    if not j or (max_cut_mm is not None and float(t[j]) > float(max_cut_mm)):
+    if not j:
         return ends, 0.0
     # The piece cut must look unlike the needle as a whole, not only sample by sample.
-    quarter = len(t) // 4
-    own = np.median(axis[quarter : len(t) - quarter], axis=0)
-    contrast = float(np.linalg.norm(own - np.median(sides.reshape(-1, sides.shape[-1]), axis=0)))
+    own, contrast = _own_look(axis, sides)
     piece = np.median(axis[:j], axis=0)
     if float(np.linalg.norm(piece - own)) <= 0.5 * contrast:
         return ends, 0.0
     if float(piece.mean()) >= float(own.mean()):
-        return ends, 0.0  # lighter than the needle's specular axis: a highlight on the needle, or an undyed thread
-    # (which looks like the steel and is not told apart here)
+        # Lighter than the needle's specular axis: a highlight on the needle (or an undyed thread,
+        # which looks like the steel and is not told apart here).
+        return ends, 0.0
     if not _narrower_than_the_needle(image, tail, u, n, t[:j], k, float(needle_width_mm)):
         return ends, 0.0  # needle-wide: the needle's own body, lit or filmed differently there
     ends[tail_index] = tail + float(t[j]) * k * u

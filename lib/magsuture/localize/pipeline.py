@@ -186,10 +186,6 @@ def _refit_along(line: LineFit, points: np.ndarray, expected_axis: tuple[np.ndar
     )
 
 
-# A thin line (the needle under blood) this much shorter than the needle has lost only the bevel.
-_THIN_BEVEL_SHORTFALL_MM = 3.0
-
-
 def analyse_mask(
     mask_prob: np.ndarray,
     bits: np.ndarray,
@@ -462,6 +458,8 @@ class _Search(NamedTuple):
     tail: np.ndarray | None = None
 
 
+# A thin line (the needle under blood) this much shorter than the needle has lost only the bevel.
+_THIN_BEVEL_SHORTFALL_MM = 3.0
 # Such a line is placed from its tip only when the tip lies nearer where it is expected than the
 # tail by this much (the crest usually stops short of the point; the tail shows plainly).
 _THIN_TIP_MARGIN_MM = 1.0

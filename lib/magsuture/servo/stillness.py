@@ -68,11 +68,13 @@ class StillnessCheck:
         # Per tick: (time, its trusted centre (2,) or None, the model's least move of the centre since the tick before (2,)).
         self._ticks: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._moved_predicted = np.zeros(2)  # the sum of the moves of every tick after the window's first
+        self._last_seen_t: float | None = None  # the latest trusted tick's time
 
     def reset(self) -> None:
         """Start a new window (after a long gap in the trusted ticks, or when the track's polarity changed)."""
         self._ticks.clear()
         self._moved_predicted = np.zeros(2)
+        self._last_seen_t = None
 
     def update(
         self,
@@ -101,6 +103,7 @@ class StillnessCheck:
             self.reset()
             if center is not None:
                 self._ticks.append((float(t_s), center, np.zeros(2)))
+                self._last_seen_t = float(t_s)
             return None
         c0, th0, currents, t0 = previous
         predicted, _ = predict_pose(self.rig, c0, th0, currents, float(t_s) - float(t0), friction_scale=self.friction_scale)
@@ -109,10 +112,10 @@ class StillnessCheck:
         self._moved_predicted = self._moved_predicted + step
         full = self.window_s - 1e-6  # loop times are sums of float periods
         if center is None:
-            last_seen = max(t for t, c, _ in self._ticks if c is not None)
-            if t_s - last_seen > self.window_s:
+            if t_s - self._last_seen_t > self.window_s:
                 self.reset()
             return None
+        self._last_seen_t = float(t_s)
         while True:
             # The window starts at a trusted tick: drop what lies before the next one while that still spans it.
             nxt = next((j for j in range(1, len(self._ticks)) if self._ticks[j][1] is not None), None)
