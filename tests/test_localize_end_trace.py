@@ -240,6 +240,35 @@ def test_the_pipeline_does_not_place_the_needle_on_its_thread(theta_deg):
     np.testing.assert_allclose(offline.center_mm, plain.center_mm)
 
 
+@pytest.mark.parametrize("theta_deg", [15.0, -100.0])
+def test_with_an_expectation_the_bevel_is_followed_at_the_physical_tip(theta_deg):
+    from magsuture.frames import direction_bits
+    from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
+
+    geo = NetGeometry.around(DISH, 256)
+    center, theta = np.array([1.0, 2.0]), math.radians(theta_deg)
+    img, tip, tail = bevelled_scene(center, theta, thread_mm=10.0)
+    tail_mm = needle_endpoints(center, theta, L)[1]
+    # The model marks the needle from its tail to 3 mm short of its point (the bevel is unmarked).
+    h = np.array([math.cos(theta), math.sin(theta)])
+    mask = thread_mask(center - 3.0 * h, theta, -3.0, geo)
+    up, left = direction_bits(theta)
+    wrong = np.array([1.0 - up, 1.0 - left, 1.0, 1.0])  # the bits call the tail the tip
+    cfg = LocalizerConfig(input_size=256)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+
+    def seen_tip_short_mm(est):
+        ends = np.asarray(est.seen_ends_px, float)
+        return -max(along_mm(e, tip, d) for e in ends)
+
+    expected = analyse_mask(mask, wrong, geo, cfg, rng=np.random.default_rng(0), frame_bgr=img,
+                            expected_tail=geo.mm_to_net(tail_mm)).estimate
+    assert expected.detected and seen_tip_short_mm(expected) <= 0.4
+    # Without the expectation the walk runs at the end the bits name (the tail): the bevel stays unseen.
+    offline = analyse_mask(mask, wrong, geo, cfg, rng=np.random.default_rng(0), frame_bgr=img).estimate
+    assert offline.detected and seen_tip_short_mm(offline) >= 1.0
+
+
 class PlantedNetwork:
     """A network that marks a fixed mask and says both ends are visible with the given heading bits."""
 

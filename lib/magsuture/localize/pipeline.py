@@ -228,7 +228,8 @@ def analyse_mask(
     expected_tail : numpy.ndarray, shape (2,), optional
         Where the expected needle's tail lies, network pixels (the physical tail, where the
         thread leaves it): the found end nearer it is cut back from the thread
-        (``config.end_trace_thread_cut``). Without it nothing is cut.
+        (``config.end_trace_thread_cut``), and the bevel is followed at the other. Without
+        it nothing is cut, and the bevel is followed at the end the direction bits call the tip.
 
     Returns
     -------
@@ -349,8 +350,15 @@ def analyse_mask(
             max_gap_mm=config.end_trace_max_gap_mm,
         )
         # The tip's bevel narrows out of the profile the walk follows: go on along its axis at
-        # the end the direction bits call the tip (correct_pose decides the same way below).
-        tip_i = 0 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 1
+        # the tip, the end away from the expected tail where there is an expectation, else the
+        # end the direction bits call the tip (correct_pose decides the same way below). The bits
+        # name the wrong end in 5-15% of frames, and there the walk runs out along the thread at
+        # the tail and leaves the bevel unseen.
+        if expected_tail is not None:
+            to_tail = np.linalg.norm(ends_px - geometry.net_to_frame(np.asarray(expected_tail, dtype=float)[None])[0], axis=1)
+            tip_i = int(np.argmax(to_tail))
+        else:
+            tip_i = 0 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 1
         ends_px = extend_tip(frame_bgr, ends_px, tip_i, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm)
         ends_net = np.asarray(geometry.frame_to_net(ends_px), dtype=float)
     ends_mm = geometry.dish.px_to_mm(ends_px)
