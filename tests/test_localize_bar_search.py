@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import cv2
 import numpy as np
@@ -15,7 +16,7 @@ from magsuture.localize.expectation import Expectation
 from magsuture.localize.pipeline import Localizer
 from magsuture.localize.result import Status
 
-from test_localize_end_trace import bar, bevelled_scene
+from test_localize_end_trace import PlantedNetwork, bar, bevelled_scene, scene, thread_mask
 
 DISH = DishCalibration((640.0, 512.0), 500.0)
 PPM = DISH.px_per_mm
@@ -96,6 +97,37 @@ def test_the_localizer_falls_back_to_the_frame_only_with_an_expectation():
     assert abs(math.remainder(seen.raw.theta - theta, 2 * math.pi)) < math.radians(0.5)
     off = Localizer(DISH, BlindNetwork(), LocalizerConfig(input_size=256, bar_search=False), rng=np.random.default_rng(0))
     assert not off.process(img, 0, 0.0, expect=expect).raw.detected
+
+
+@pytest.mark.parametrize("theta_deg", [7.0, -120.0])
+def test_a_mask_of_less_than_half_the_needle_is_looked_past_in_the_frame(theta_deg):
+    from magsuture.frames import direction_bits
+
+    theta = math.radians(theta_deg)
+    center = np.array([-3.0, 1.0])
+    h = np.array([math.cos(theta), math.sin(theta)])
+    img, tip, tail = scene(center, theta)
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    n = np.array([-d[1], d[0]])
+    # A 3 mm drop of blood across the needle 9.75 mm from its point: the end trace stops at it.
+    drop = DISH.mm_to_px(center + 0.5 * h)
+    bar(img, drop - 6 * PPM * n, drop + 6 * PPM * n, 3.0, (40, 40, 110))
+    geo = NetGeometry.around(DISH, 256)
+    marked = thread_mask(center - 1.0 * h, theta, -13.0, geo)  # the tip's 9 mm, to 1 mm short of the point
+    up, left = direction_bits(theta)
+    expect = Expectation(center + 0.8 * h, theta + math.radians(2.0), 5.0, 30.0)
+
+    def seen(below_mm):
+        net = PlantedNetwork(marked, [float(up), float(left), 1.0, 1.0])
+        loc = Localizer(DISH, net, LocalizerConfig(input_size=256, bar_search_below_mm=below_mm), rng=np.random.default_rng(0))
+        return loc.process(img, 0, 0.0, expect=expect).raw
+
+    whole = seen(12.0)
+    assert whole.detected and np.linalg.norm(whole.center_mm - center) < 0.3
+    assert re.search(r"(9\.\d|10\.\d) mm of needle in the network's mask; 23\.\d mm of needle found in the frame", whole.reason)
+    # Searched only below 6 mm (a scrap), the mask's 10 mm stand: a partial view, its midpoint 7 mm off.
+    part = seen(6.0)
+    assert part.detected and np.linalg.norm(part.center_mm - center) > 6.0
 
 
 def test_a_needle_partly_under_a_plate_is_found_to_the_plate_and_called_seen_to_both_ends():

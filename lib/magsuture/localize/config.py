@@ -137,6 +137,12 @@ class LocalizerConfig:
         and how far turned from it (8 degrees) the lines are searched.
     bar_search_min_length_mm : float
         A shorter run of bar is no needle (6 mm).
+    bar_search_below_mm : float
+        The frame is searched when the network's view of the needle near the expectation
+        is shorter than this (12 mm, half the needle): under a film of blood the mask may
+        mark only the part over a light background, and a view of under half the needle
+        does not fix its place along its axis. The search's result is taken only when it
+        sees more of the needle.
     bar_search_thin_line : bool
         When no bar is found, look for the needle's thin specular line, all a film of
         blood leaves to see (:func:`magsuture.localize.bar_search.search_line`).
@@ -191,6 +197,7 @@ class LocalizerConfig:
     bar_search_max_offset_mm: float = 3.0
     bar_search_max_angle_deg: float = 8.0
     bar_search_min_length_mm: float = 6.0
+    bar_search_below_mm: float = 12.0
     bar_search_thin_line: bool = True
     bar_search_min_line_mm: float = 12.0
     debias: bool = True
@@ -246,6 +253,7 @@ class LocalizerConfig:
             "bar_search_max_offset_mm",
             "bar_search_max_angle_deg",
             "bar_search_min_length_mm",
+            "bar_search_below_mm",
             "bar_search_min_line_mm",
         ):
             v = float(getattr(self, name))

@@ -474,7 +474,8 @@ _THIN_TIP_MARGIN_MM = 1.0
 
 
 def _bar_estimate(
-    frame_bgr: np.ndarray, expect: Expectation, geometry: NetGeometry, config: LocalizerConfig, failed: PoseEstimate
+    frame_bgr: np.ndarray, expect: Expectation, geometry: NetGeometry, config: LocalizerConfig, failed: PoseEstimate,
+    mask_seen_mm: float = 0.0,
 ) -> tuple[PoseEstimate, np.ndarray] | None:
     """The needle looked for in the frame along the expected axis (:mod:`magsuture.localize.bar_search`).
 
@@ -509,7 +510,8 @@ def _bar_estimate(
         return None
     ends_mm = dish.px_to_mm(found.ends_px)
     theta = float(heading_from_points_mm(ends_mm[0], ends_mm[1]))
-    why = f"no needle (or a scrap of one) in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
+    in_mask = f"{mask_seen_mm:.1f} mm of needle" if mask_seen_mm > 0 else "no needle"
+    why = f"{in_mask} in the network's mask; {found.length_mm:.1f} mm of needle found in the frame along the expected axis"
     center, basis = ends_mm.mean(axis=0), CenterBasis.BOTH
     # A line within a bevel's length of the needle's has lost one end's last millimetres: the
     # crest of a needle under blood stops where the bevel begins (the point shows only in some
@@ -723,13 +725,15 @@ class Localizer:
             and search is not None
             and search.expect is not None
             and frame_bgr is not None
-            and (analysis.estimate.status in _RETRY_STATUSES or self._seen_mm(analysis.estimate) < self.config.bar_search_min_length_mm)
+            and (analysis.estimate.status in _RETRY_STATUSES or self._seen_mm(analysis.estimate) < self.config.bar_search_below_mm)
         ):
-            # Nothing found, or a scrap of needle (a few millimetres fix neither its axis nor its place).
+            # Nothing found, or less than half the needle (a scrap fixes neither its axis nor its
+            # place; a longer piece fixes the axis, not the place along it).
             t0 = time.perf_counter()
-            found = _bar_estimate(frame_bgr, search.expect, self.geometry, self.config, analysis.estimate)
+            in_mask = self._seen_mm(analysis.estimate)
+            found = _bar_estimate(frame_bgr, search.expect, self.geometry, self.config, analysis.estimate, in_mask)
             timings["correction"] = timings.get("correction", 0.0) + (time.perf_counter() - t0) * 1e3
-            if found is not None and self._seen_mm(found[0]) > self._seen_mm(analysis.estimate):
+            if found is not None and self._seen_mm(found[0]) > in_mask:
                 estimate, ends_net = found
                 analysis = replace(analysis, estimate=estimate, ends_net=ends_net)
         self.last_analysis = analysis
