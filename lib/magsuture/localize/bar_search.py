@@ -1,11 +1,12 @@
-"""Find the needle in the frame itself, near where it is expected, when the network saw nothing.
+"""Find the needle in the frame itself, near where it is expected, when the network saw little or nothing.
 
 In a closed loop the localizer is told where the needle should be (the path's
 start pose, then the dipole model's prediction). When the network marks no
-pixel there, the needle is often still plain in the frame: the shipped model
-has scenes in which it misses a needle lying near the image's x axis, or under
-a film of blood that leaves the bar visible. This module looks for the bar
-directly, in ORIGINAL frame pixels, along lines close to the expected axis.
+pixel there, or less than half the needle, the needle is often still plain in
+the frame: the shipped model has scenes in which it misses a needle lying near
+the image's x axis, or under a film of blood that leaves the bar visible. This
+module looks for the bar directly, in ORIGINAL frame pixels, along lines close
+to the expected axis.
 
 A line scores where it runs along something needle-wide that differs from the
 background on BOTH sides: the axis and two points 0.3 widths off it (inside

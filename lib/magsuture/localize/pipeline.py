@@ -487,7 +487,8 @@ def _bar_estimate(
     needle's length is placed from the end the expectation agrees with instead
     (``basis`` tail, or tip where the tip agrees better by 1 mm): its crest stops short
     of the point, or blood hides the tail. The heading is the expected one's sense of
-    the found axis.
+    the found axis. ``mask_seen_mm`` (how much of the needle the network's mask held,
+    0 for none) goes into the reason.
     """
     dish = geometry.dish
     tail, tip = expect.segment_mm(config.needle_length_mm)
