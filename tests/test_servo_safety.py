@@ -252,6 +252,25 @@ def test_a_view_placed_from_an_end_at_the_tissue_is_placed_from_its_other_end():
     np.testing.assert_allclose(scrap.center_mm, [(-8.5 - 2.5) / 2, 0.0])
 
 
+def test_an_unconfirmed_end_far_from_the_prediction_does_not_place_a_view_at_the_tissue():
+    # The tip 0.5 mm into the band, the mask 3 mm short of the hidden tail: placed from that end the
+    # needle comes out 3 mm ahead. The prediction (the needle where it is) says the end is not the tail.
+    m = _placed_from_tip(tip_x=0.5, seen_from_x=-20.0)
+    true_center = np.array([0.5 - 11.75, 0.0])
+    out = distrust_occluded_end(m, [BAND], prior_center_mm=true_center, max_unconfirmed_off_mm=2.0)
+    assert out.basis == "guess" and is_partial_view(out) and "3.0 mm from where the prediction puts it" in out.reason
+    np.testing.assert_allclose(out.center_mm, [(-20.0 - 2.5) / 2, 0.0])
+    # Where the prediction puts the tail there, or without a prediction, the view is placed from it.
+    agreeing = distrust_occluded_end(m, [BAND], prior_center_mm=np.array([-9.0, 0.0]), max_unconfirmed_off_mm=2.0)
+    assert agreeing.basis == "tail"
+    np.testing.assert_allclose(agreeing.center_mm, [-20.0 + 11.75, 0.0])
+    assert distrust_occluded_end(m, [BAND]).basis == "tail"
+    # A view whose both ends the localizer confirmed is placed from the one away from the tissue, prediction or not.
+    visible = np.array([[-20.0, 0.0], [-2.5, 0.0]])
+    both = Measurement(visible.mean(axis=0), 0.0, True, "", 0.0, visible, "both")
+    assert distrust_occluded_end(both, [BAND], prior_center_mm=true_center, max_unconfirmed_off_mm=2.0).basis == "tail"
+
+
 def test_a_view_of_both_ends_with_one_at_the_tissue_is_placed_from_the_other():
     # Both ends checked by the localizer, the tip side at the band's edge: the needle goes on under the
     # tissue, and its tail places it.

@@ -370,12 +370,15 @@ def run_servo(
             if track_reversed:
                 measurement = measurement.reversed()
             slack = safety.partial_view_slack_mm
+            prior = acquisition.start_center_mm if t_path0 is None else (None if predicted is None else predicted[0])
             if occluders and safety.occluder_tolerance_mm is not None and slack is not None:
-                demoted = distrust_occluded_end(measurement, occluders, 2.0 * half_mm, tolerance_mm=safety.occluder_tolerance_mm)
+                # An unconfirmed end further off the prediction than a jump may go fixes nothing (a mask
+                # that stopped short of a hidden tail): a partial view, not a jump that may start a re-seed.
+                demoted = distrust_occluded_end(measurement, occluders, 2.0 * half_mm, tolerance_mm=safety.occluder_tolerance_mm,
+                                                prior_center_mm=prior, max_unconfirmed_off_mm=safety.max_jump_mm)
                 if demoted is not measurement:
                     # Hidden at the tissue: more than a mask's shortfall missing, the place along the axis is unknown.
                     measurement, slack = demoted, min(slack, safety.occluder_tolerance_mm)
-            prior = acquisition.start_center_mm if t_path0 is None else (None if predicted is None else predicted[0])
             if slack is not None and prior is not None:
                 # Longer than the needle: something in line with one end; the end where the prior puts one is the needle's.
                 measurement = place_long_view(measurement, prior, 2.0 * half_mm)

@@ -381,7 +381,8 @@ def _distance_outside_mm(point: np.ndarray, polygon_mm: np.ndarray) -> float:
 
 
 def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle_length_mm: float = NEEDLE_LENGTH_MM, *,
-                          tolerance_mm: float = 1.5, max_hidden_mm: float = 10.0) -> Measurement:
+                          tolerance_mm: float = 1.5, max_hidden_mm: float = 10.0, prior_center_mm: np.ndarray | None = None,
+                          max_unconfirmed_off_mm: float | None = None) -> Measurement:
     """Do not place a partly seen needle from an end that lies at a known occluder.
 
     The suture's tissue hides the part of the needle inside it, and the part seen
@@ -402,7 +403,11 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     view, and one with both ends at occluders, does not fix the place along the axis:
     the centre goes to the visible part's midpoint and the basis to ``guess``, a
     partial view whose place the loop takes from its prior (:func:`contain_in_needle`,
-    with ``tolerance_mm`` as the slack).
+    with ``tolerance_mm`` as the slack). So, with a prior, does a view whose other end
+    the localizer had not confirmed and which lies more than ``max_unconfirmed_off_mm``
+    from where the prior puts that end: the end of a mask that stops where a film of
+    blood hides the tail, or where the needle's look changes, placed a needle 3-6 mm
+    ahead, and a row of such views re-seeded the track there.
 
     Parameters
     ----------
@@ -417,6 +422,11 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
         The most of the needle that may be unseen for the other end to place it (10 mm:
         a 5 mm band crossed at 20 degrees hides 5.3 mm, and a localizer that follows one
         segment leaves out the few millimetres of tip already out on the band's far side).
+    prior_center_mm : numpy.ndarray, shape (2,), optional
+        Where the loop expects the needle's centre (the dipole model's prediction).
+    max_unconfirmed_off_mm : float, optional
+        How far from where the prior puts it an end the localizer had not confirmed may
+        lie and still place the needle (None: any distance).
 
     Returns
     -------
@@ -446,6 +456,12 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     side, keep = ("tip", "tail") if hidden[1] else ("tail", "tip")
     half = 0.5 * needle_length_mm
     center = ends[0] + half * u if keep == "tail" else ends[1] - half * u
+    if m.basis != "both" and prior_center_mm is not None and max_unconfirmed_off_mm is not None:
+        off = abs(float((center - np.asarray(prior_center_mm, dtype=float)) @ u))
+        if off > max_unconfirmed_off_mm:
+            note = (f"the {side} side ends at the tissue, and the {keep}'s end, which the localizer had not confirmed, lies "
+                    f"{off:.1f} mm from where the prediction puts it: its place along the axis is unknown")
+            return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
     unconfirmed = "" if m.basis == "both" else f" (the localizer had not confirmed the {keep}'s end)"
     note = f"the {side} side ends at the tissue, which hides the rest: centre placed from the {keep}{unconfirmed}"
     return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
