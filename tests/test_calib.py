@@ -302,3 +302,43 @@ def test_the_inner_rim_behind_a_bright_wall_highlight_is_found_on_a_rendered_sce
     dish = detect_dish(SceneRenderer(scene, rng).static_frame).dish
     assert abs(dish.radius_px - scene.dish.radius_px) < 1.5
     assert np.linalg.norm(np.subtract(dish.center_px, scene.dish.center_px)) < 1.5
+
+
+def test_a_wall_whose_two_edges_trade_strength_around_the_dish_is_not_fitted_half_inner_half_outer():
+    # Inner rim (liquid to wall) strong on the left, the wall's outer edge strong on
+    # the right: with one edge per ray, a circle shifted by half the wall's width
+    # passes through both, and the first version reported it (6 px off here).
+    rng = np.random.default_rng(3)
+    size, center, radius, wall = (800, 700), (401.3, 352.7), 300.0, 22.0
+    u = np.arange(size[0], dtype=float)[None, :]
+    v = np.arange(size[1], dtype=float)[:, None]
+    d = np.hypot(u - center[0], v - center[1])
+    side = (u - center[0]) / np.maximum(d, 1.0)  # cos of the angle around the dish
+    inner_step = 40.0 + 35.0 * (1.0 - side)  # falls from the liquid to the wall: strong on the left
+    outer_step = 40.0 + 35.0 * (1.0 + side)  # the wall against the darker table: strong on the right
+    table = 30.0
+    wall_grey = table + outer_step
+    liquid = wall_grey + inner_step
+    img = np.where(d <= radius + 0.5, liquid, np.where(d <= radius + wall + 0.5, wall_grey, table))
+    img = cv2.GaussianBlur(img, (0, 0), 1.0) + rng.normal(0.0, 2.0, img.shape)
+    img = np.clip(np.repeat(img[..., None], 3, axis=2), 0, 255).astype(np.uint8)
+    det = detect_dish(img, rng=np.random.default_rng(0))
+    assert np.linalg.norm(np.subtract(det.dish.center_px, center)) < MAX_ERROR_PX
+    assert abs(det.dish.radius_px - radius) < MAX_ERROR_PX
+
+
+@pytest.mark.parametrize("seed,category,what", [
+    (7, "A", "the wall's two edges mixed: centre 1.1 mm off"),
+    (6, "B", "the meniscus rising out of blood 5 px inside the rim taken: radius 0.48 mm short"),
+    (28, "D", "the inner rim a fifth of the outer edge's strength under heavy blood"),
+])
+def test_rendered_full_size_scenes_where_earlier_versions_went_wrong(seed, category, what):
+    from magsuture.sim.render import SceneRenderer
+    from magsuture.sim.scene import sample_scene
+
+    rng = np.random.default_rng(seed)
+    scene = sample_scene(category, rng, image_size=(1280, 1024))
+    dish = detect_dish(SceneRenderer(scene, rng).static_frame).dish
+    mm = scene.dish.mm_per_px
+    assert abs(dish.radius_px - scene.dish.radius_px) * mm < 0.15, what
+    assert np.linalg.norm(np.subtract(dish.center_px, scene.dish.center_px)) * mm < 0.1, what

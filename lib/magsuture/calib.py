@@ -127,8 +127,8 @@ def _radial_profiles(gray: np.ndarray, center: np.ndarray, radii: np.ndarray, n_
     return cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR), inside
 
 
-def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig) -> float:
-    """Radius of the innermost strong concentric edge in ``[0.88 r, 1.04 r]``.
+def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig) -> tuple[float, int]:
+    """Radius of the innermost strong concentric edge in ``[0.88 r, 1.04 r]``, and its polarity.
 
     A dish wall has two edges (liquid/wall and wall/outside) and the outer one,
     often a bright highlight, is usually the stronger; the calibration wants the
@@ -136,18 +136,30 @@ def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: Dis
     and glare, leaving only what is concentric. Under a ring light the liquid's
     edge is a meniscus, bright, meeting the darker wall: a step that falls going
     outward, while the meniscus itself only ramps up. So the innermost falling
-    edge at least 20% as strong as the strongest falling edge is taken: behind a bright wall
-    highlight the meniscus step can be a quarter of the outer edge's (40%, the
-    first choice, took the outer wall in 12% of rendered scenes, a 3-5% scale
-    error). Where no strong falling edge exists (a dark dish on a bright table
-    has one rising edge), the innermost edge at least 60% as strong as the
-    strongest of either sign.
+    edge at least 15% as strong as the strongest falling edge is taken: behind
+    a bright wall highlight under heavy blood the meniscus step can be a fifth of
+    the outer edge's (a 20% floor took the outer wall in 1 of 160 rendered
+    1280 x 1024 scenes, a 1.5 mm radius error; 40% in 12%), while the concentric
+    ripple inside the dish (shadow, dust, blood thinning at the wall) peaks below
+    15%. Where no strong falling edge exists (a dark dish on a bright table
+    has one rising edge), the innermost edge at least 60% as strong
+    as the strongest of either sign.
+
+    Returns
+    -------
+    radius : float
+        Pixels.
+    polarity : int
+        -1 when the edge falls going outward (the meniscus meeting the wall), 0
+        when it was chosen regardless of sign; the last refinement looks for
+        edges of this polarity only, since a meniscus that rises steeply out of
+        dark blood a few pixels inside the rim can be the stronger edge of the two.
     """
     radii = np.arange(0.88 * radius, 1.04 * radius, 0.5)
     profiles, inside = _radial_profiles(gray, center, radii, cfg.n_rays)
     ok = inside.all(axis=1)
     if ok.sum() < 0.2 * cfg.n_rays:
-        return radius
+        return radius, 0
     median = np.median(profiles[ok], axis=0)
     signed = np.gradient(median)
 
@@ -157,27 +169,63 @@ def _innermost_rim(gray: np.ndarray, center: np.ndarray, radius: float, cfg: Dis
         return int(peaks[0]) if len(peaks) else None
 
     falling = np.clip(-signed, 0, None)
-    k = innermost_peak(falling, 0.2) if falling.max() >= 0.3 * np.abs(signed).max() else None
-    if k is None:
-        k = innermost_peak(np.abs(signed), 0.6)
-    return float(radii[k]) if k is not None else radius
+    k = innermost_peak(falling, 0.15) if falling.max() >= 0.3 * np.abs(signed).max() else None
+    if k is not None:
+        return float(radii[k]), -1
+    k = innermost_peak(np.abs(signed), 0.6)
+    return (float(radii[k]) if k is not None else radius), 0
 
 
-def _edge_points(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig, half: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Strongest radial edge along each ray near ``radius``; returns points (K,2) and strengths (K,)."""
+def _edge_points(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig, half: float | None = None,
+                 *, polarity: int = 0, candidates: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Strong radial edges along each ray near ``radius``.
+
+    Parameters
+    ----------
+    polarity : {0, -1, 1}
+        0: edges of either sign; -1: only edges that fall going outward; 1: only rising ones.
+    candidates : int
+        Edges kept per ray: the strongest, or with more than one the strongest
+        local maxima of the gradient (each at least 30% of the ray's strongest).
+        A wall has two concentric edges of similar strength; with one edge per ray
+        the inner edge wins on one side of the dish and the outer on the other,
+        and a circle shifted by half the wall's width fits both (a 1 mm centre
+        error); keeping both lets the fit find the concentric circles instead.
+
+    Returns
+    -------
+    points : numpy.ndarray, shape (K, 2)
+        Pixels.
+    strength : numpy.ndarray, shape (K,)
+        Edge contrast over the median gradient along its ray (a signal-to-noise ratio).
+    ray : numpy.ndarray, shape (K,) int
+        The ray each point lies on.
+    """
     h, w = gray.shape
     angles = np.linspace(0, 2 * np.pi, cfg.n_rays, endpoint=False)
     half = max(6.0, cfg.search_frac * radius) if half is None else half
     radii = np.arange(radius - half, radius + half, 0.5)
-    cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    map_x = (center[0] + radii[None, :] * cos).astype(np.float32)
-    map_y = (center[1] + radii[None, :] * sin).astype(np.float32)
+    cos, sin = np.cos(angles), np.sin(angles)
+    map_x = (center[0] + radii[None, :] * cos[:, None]).astype(np.float32)
+    map_y = (center[1] + radii[None, :] * sin[:, None]).astype(np.float32)
     inside = (map_x >= 0) & (map_x <= w - 1) & (map_y >= 0) & (map_y <= h - 1)
     profiles = cv2.remap(gray, map_x, map_y, cv2.INTER_LINEAR)
-    grad = np.abs(np.gradient(profiles, axis=1))
+    signed = np.gradient(profiles, axis=1)
+    magnitude = np.abs(signed)
+    grad = magnitude if polarity == 0 else np.clip(polarity * signed, 0, None)
     grad[~inside] = 0
-    k = np.argmax(grad, axis=1)
-    rows = np.arange(len(angles))
+    if candidates <= 1:
+        rows = np.arange(len(angles))
+        k = np.argmax(grad, axis=1)
+    else:
+        peak = np.zeros_like(grad, dtype=bool)
+        peak[:, 1:-1] = (grad[:, 1:-1] >= grad[:, :-2]) & (grad[:, 1:-1] > grad[:, 2:])
+        value = np.where(peak, grad, 0.0)
+        order = np.argsort(-value, axis=1)[:, :candidates]
+        top = np.take_along_axis(value, order, axis=1)
+        keep = (top > 0) & (top >= 0.3 * top[:, :1])
+        rows = np.broadcast_to(np.arange(len(angles))[:, None], order.shape)[keep]
+        k = order[keep]
     strength = grad[rows, k]
     # Parabolic interpolation of the gradient peak for sub-sample accuracy.
     k_lo, k_hi = np.clip(k - 1, 0, len(radii) - 1), np.clip(k + 1, 0, len(radii) - 1)
@@ -186,25 +234,46 @@ def _edge_points(gray: np.ndarray, center: np.ndarray, radius: float, cfg: DishD
     safe = np.where(np.abs(denom) > 1e-9, denom, 1.0)
     offset = np.where(np.abs(denom) > 1e-9, 0.5 * (g0 - g2) / safe, 0.0).clip(-0.5, 0.5)
     r_edge = radii[k] + offset * (radii[1] - radii[0])
-    pts = np.column_stack([center[0] + r_edge * cos[:, 0], center[1] + r_edge * sin[:, 0]])
-    valid = inside.all(axis=1) & (strength > 0)
+    pts = np.column_stack([center[0] + r_edge * cos[rows], center[1] + r_edge * sin[rows]])
+    valid = inside.all(axis=1)[rows] & (strength > 0)
     # Edge strength relative to the typical gradient along the ray: a signal-to-noise ratio.
-    background = np.median(grad, axis=1) + 1e-6
-    return pts[valid], (strength / background)[valid]
+    background = np.median(magnitude, axis=1) + 1e-6
+    return pts[valid], (strength / background[rows])[valid], rows[valid]
 
 
-def _robust_circle(points: np.ndarray, inlier_px: float, rng: np.random.Generator, trials: int = 200) -> tuple[np.ndarray, float, np.ndarray]:
-    best = np.zeros(len(points), bool)
-    for _ in range(trials):
-        idx = rng.choice(len(points), 3, replace=False)
-        try:
-            c, r = fit_circle(points[idx])
-        except np.linalg.LinAlgError:
-            continue
-        resid = np.abs(np.linalg.norm(points - c, axis=1) - r)
-        inl = resid < inlier_px * 2
-        if inl.sum() > best.sum():
-            best = inl
+def _robust_circle(points: np.ndarray, inlier_px: float, rng: np.random.Generator, trials: int = 200,
+                   rays: np.ndarray | None = None) -> tuple[np.ndarray, float, np.ndarray]:
+    """RANSAC circle through ``points`` (N, 2), N >= 3, then least squares on the inliers.
+
+    With ``rays`` (N,), the ray of each point when a ray holds several candidate
+    edges, a circle is scored by the rays it passes through, not the points, so
+    a ray's clutter cannot outvote another ray's edge.
+    """
+    n = len(points)
+    # All trials at once: the circle through each random triple in closed form
+    # (centred coordinates keep it well conditioned), residuals as a (trials, N) table.
+    mean = points.mean(axis=0)
+    q = points - mean
+    idx = rng.integers(0, n, size=(trials, 3))
+    idx = idx[(idx[:, 0] != idx[:, 1]) & (idx[:, 1] != idx[:, 2]) & (idx[:, 0] != idx[:, 2])]
+    (ax, ay), (bx, by), (cx, cy) = (q[idx[:, j]].T for j in range(3))
+    d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    ok = np.abs(d) > 1e-9
+    d = np.where(ok, d, 1.0)
+    a2, b2, c2 = ax**2 + ay**2, bx**2 + by**2, cx**2 + cy**2
+    ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+    uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    ux, uy = ux[ok], uy[ok]
+    r = np.hypot(ax[ok] - ux, ay[ok] - uy)
+    inliers = np.abs(np.hypot(q[None, :, 0] - ux[:, None], q[None, :, 1] - uy[:, None]) - r[:, None]) < inlier_px * 2
+    if rays is None:
+        support = inliers.sum(axis=1)
+    else:
+        # Points come grouped by ray; a ray counts once however many of its candidates agree.
+        order = np.argsort(rays, kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(rays[order]) != 0])
+        support = np.logical_or.reduceat(inliers[:, order], starts, axis=1).sum(axis=1)
+    best = inliers[int(np.argmax(support))] if len(support) else np.zeros(n, bool)
     if best.sum() < 3:
         best[:] = True
     for _ in range(3):  # refit on inliers, re-select
@@ -261,15 +330,26 @@ def detect_dish(image_bgr: np.ndarray, config: DishDetectConfig = DishDetectConf
         center = np.array([cu, cv]) / scale
         radius = r / scale
         # Two passes: the Hough circle is coarse; re-search around the first refinement.
-        for half in (None, None, "inner"):
+        # Two wide passes with several candidate edges per ray (the Hough circle is
+        # coarse, and the wall's two edges must not be mixed); then the inner edge alone,
+        # twice: the wide passes can leave the centre a few pixels off, which smears a
+        # faint inner edge out of the median profile, and the first narrow pass (on
+        # whichever concentric edge was found) puts the centre right for the second.
+        polarity = 0
+        for half in (None, None, "inner", "inner"):
+            candidates = 4 if half is None else 1
             if half == "inner":
                 # The centre is right by now (both wall edges share it); move to the inner edge.
-                radius = _innermost_rim(gray_f, center, radius, config)
+                radius, polarity = _innermost_rim(gray_f, center, radius, config)
                 half = max(3.0, 0.012 * radius)
-            pts, strength = _edge_points(gray_f, center, radius, config, half)
-            if len(pts) < 0.2 * config.n_rays:
+            pts, strength, rays = _edge_points(gray_f, center, radius, config, half, polarity=polarity,
+                                               candidates=candidates)
+            if len(np.unique(rays)) < 0.2 * config.n_rays:
                 break
-            center, radius, inl = _robust_circle(pts, config.inlier_px, rng)
+            if candidates > 1:
+                center, radius, inl = _robust_circle(pts, config.inlier_px, rng, trials=600, rays=rays)
+            else:
+                center, radius, inl = _robust_circle(pts, config.inlier_px, rng)
             if half is None:
                 # Edge contrast against the wide window's typical gradient (the narrow
                 # window of the last pass is mostly edge and would understate it).
