@@ -329,7 +329,6 @@ def detect_dish(image_bgr: np.ndarray, config: DishDetectConfig = DishDetectConf
     for cu, cv, r in candidates:
         center = np.array([cu, cv]) / scale
         radius = r / scale
-        # Two passes: the Hough circle is coarse; re-search around the first refinement.
         # Two wide passes with several candidate edges per ray (the Hough circle is
         # coarse, and the wall's two edges must not be mixed); then the inner edge alone,
         # twice: the wide passes can leave the centre a few pixels off, which smears a
@@ -346,10 +345,9 @@ def detect_dish(image_bgr: np.ndarray, config: DishDetectConfig = DishDetectConf
                                                candidates=candidates)
             if len(np.unique(rays)) < 0.2 * config.n_rays:
                 break
-            if candidates > 1:
-                center, radius, inl = _robust_circle(pts, config.inlier_px, rng, trials=600, rays=rays)
-            else:
-                center, radius, inl = _robust_circle(pts, config.inlier_px, rng)
+            # With one edge per ray, scoring by rays is scoring by points; many candidates need more trials.
+            center, radius, inl = _robust_circle(pts, config.inlier_px, rng, trials=600 if candidates > 1 else 200,
+                                                 rays=rays)
             if half is None:
                 # Edge contrast against the wide window's typical gradient (the narrow
                 # window of the last pass is mostly edge and would understate it).
