@@ -41,6 +41,8 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--stale-timeout", "stale_timeout_s", type=float, default=2.0, help="Zero the coils after this long without a trusted localization, s.")
 @click.option("--max-coast", "max_coast_mm", type=float, default=1.0,
               help="... or once the predicted tip has moved this far from the last trusted pose without one, mm (0: time only).")
+@click.option("--max-carry", "max_carry_mm", type=float, default=3.0, show_default=True,
+              help="How far the model may carry a partial view (the axis seen, not the place along it) along the axis, mm (0: as far as --max-coast).")
 @click.option("--acquire-frames", type=click.IntRange(min=0), default=5,
               help="Before the path starts, keep the coils off until this many consecutive localizations agree, near the path's start pose (0: trust the first one anywhere).")
 @click.option("--acquire-timeout", "acquire_timeout_s", type=float, default=3.0, help="Stop if the needle is not acquired at the start within this long, s.")
@@ -60,7 +62,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, friction_compensation, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
-            max_coast_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, tissue_occludes,
+            max_coast_mm, max_carry_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, tissue_occludes,
             end_match_mm, record_video, record_every, start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
@@ -128,6 +130,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     try:
         result = run_servo(path, rig, source=cam, sensor=sensor, controller=controller, driver=drv, log_path=log_file,
                            safety=SafetyConfig(stale_timeout_s=stale_timeout_s, max_coast_mm=max_coast_mm if max_coast_mm > 0 else None,
+                                               max_carry_mm=max_carry_mm if max_carry_mm > 0 else None,
                                                acquire_frames=acquire_frames,
                                                acquire_timeout_s=acquire_timeout_s, acquire_radius_mm=acquire_radius_mm,
                                                search_radius_mm=search_radius_mm if search_radius_mm > 0 else None,

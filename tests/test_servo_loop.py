@@ -523,19 +523,20 @@ class _PartialStaticLookAlike(GroundTruthSensor):
         return Measurement(c, th, True, "", 0.0, seen, "both")
 
 
-def test_a_partly_seen_static_look_alike_is_carried_along_only_as_far_as_the_needle_may_coast(tmp_path):
+def test_a_partly_seen_static_look_alike_is_carried_along_only_as_far_as_max_carry(tmp_path):
     # A partial view placed from the model's prediction moves as the model says and passes every check
     # built on it: left unbounded, the loop completed the path on this look-alike while the needle slid
-    # away. The model may carry it only max_coast_mm along the axis, then the loop coasts and stops.
+    # away. The model may carry it only max_carry_mm (3 mm) along the axis, then the loop coasts 1 mm
+    # (max_coast_mm) and stops: at the path's 1 mm/s, after about 4 s of the path's 10.
     sensor = _PartialStaticLookAlike()
     sensor.start = None
     safety = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=1.0)
     result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=safety, plant=PlantConfig())
-    assert result.code == Status.STALE_LOCALIZATION and result.t_s < 4.0
-    assert any("only part of the needle seen while the model moved it" in r for r in log.event_reasons)
+    assert result.code == Status.STALE_LOCALIZATION and result.t_s < 6.0
+    assert any("only part of the needle seen while the model moved it" in r and "(limit 3 mm)" in r for r in log.event_reasons)
     np.testing.assert_array_equal(driver.applied_A, 0.0)
-    # Unbounded (max_coast_mm None), the same run ends the path on the look-alike, the needle unseen.
-    unbounded = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=None)
+    # Unbounded (max_coast_mm and max_carry_mm None), the same run ends the path on the look-alike, the needle unseen.
+    unbounded = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=None, max_carry_mm=None)
     sensor.start = None
     assert _run(tmp_path, sensor=sensor, safety=unbounded, plant=PlantConfig())[0].code == Status.END_OF_PATH
 
@@ -554,14 +555,14 @@ class _LookAlikeWithWrongScraps(_PartialStaticLookAlike):
 
 def test_a_rejected_view_does_not_renew_the_partial_view_carry(tmp_path):
     # A wrong tip-placed scrap fixes a place along the axis, but the supervisor rejects it as a jump:
-    # it must not reset the 1 mm the model may carry the partial views between them (it did, and in
+    # it must not reset the 3 mm the model may carry the partial views between them (it did, and in
     # servo scene D seed 2 the estimate crept on for 26 s ahead of a needle stuck at the tissue).
     sensor = _LookAlikeWithWrongScraps()
     sensor.start = None
     safety = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=1.0)
     result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=safety, plant=PlantConfig())
     assert int(Status.REJECTED_JUMP) in log.log["status"].tolist()
-    assert result.code == Status.STALE_LOCALIZATION and result.t_s < 4.0
+    assert result.code == Status.STALE_LOCALIZATION and result.t_s < 6.0
     np.testing.assert_array_equal(driver.applied_A, 0.0)
 
 
@@ -583,7 +584,7 @@ class _TailOnlyFor(GroundTruthSensor):
 
 
 def test_a_short_partial_stretch_is_bridged_by_the_prediction(tmp_path):
-    # 0.5 s of tail-only views at 1 mm/s: 0.5 mm along the axis, within the 1 mm the model may carry.
+    # 0.5 s of tail-only views at 1 mm/s: 0.5 mm along the axis, within the 3 mm the model may carry.
     result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 1.5))
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
     # Taken as they are (midpoints 7.9 mm short), the same views are jumps the supervisor rejects.
@@ -592,14 +593,64 @@ def test_a_short_partial_stretch_is_bridged_by_the_prediction(tmp_path):
 
 
 def test_a_long_tail_only_stretch_is_placed_from_the_tail_where_the_prediction_puts_it(tmp_path):
-    # 3 s of tail-only views at 1 mm/s (a crest fading toward the tip under blood): 3 mm along the axis,
-    # three times what the model may carry a partial view. The tail is seen where the model predicts it,
-    # so it places the needle.
-    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 4.0))
+    # 5 s of tail-only views at 1 mm/s (a crest fading toward the tip under blood): 5 mm along the axis,
+    # more than the 3 mm the model may carry a partial view. The tail is seen where the model predicts
+    # it, so it places the needle.
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 6.0))
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
-    # Without that, the views are partial: carried 1 mm, then no localization, and the loop stops.
-    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 4.0), safety=SafetyConfig(end_match_mm=None))
-    assert result.code == Status.STALE_LOCALIZATION and 1.0 < result.t_s < 4.0
+    # Without that, the views are partial: carried 3 mm, then no localization, and the loop stops.
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 6.0), safety=SafetyConfig(end_match_mm=None))
+    assert result.code == Status.STALE_LOCALIZATION and 3.0 < result.t_s < 6.0
+
+
+class _ThroughAWindow(GroundTruthSensor):
+    """For a while the needle is seen only through a still window, 10 mm wide across the path at x = -20..-10 mm.
+
+    The window's ends are not the needle's (both ends called visible), so the view fixes the
+    axis but not the place along it; the needle slides through it as a film of blood over the
+    tail and the tissue's edge at the tip would show it.
+    """
+
+    def __init__(self, t0, t1):
+        super().__init__()
+        self.t0, self.t1 = t0, t1
+
+    def measure(self, frame, t_s, expect=None):
+        m = super().measure(frame, t_s)
+        if not (self.t0 <= t_s < self.t1):
+            return m
+        u = np.array([np.cos(m.theta), np.sin(m.theta)])
+        # Where the needle's axis crosses x = -20 and x = -10 (the path runs along +x here, the tail behind the tip).
+        s0, s1 = ((np.array([-20.0, -10.0]) - m.center_mm[0]) / u[0])
+        seen = m.center_mm + np.outer(np.clip([s0, s1], -11.75, 11.75), u)
+        return Measurement(seen.mean(axis=0), m.theta, True, "", 0.0, seen, "both")
+
+
+def test_a_needle_seen_through_a_still_window_is_carried_as_far_as_max_carry(tmp_path):
+    # 3 s through the window at 1 mm/s: the model carries the place along the axis 3 mm while the
+    # views keep the axis. Allowed 4 mm, the run follows the path (the plant is the model, its
+    # friction included); allowed only the coast's 1 mm, the views fix nothing after 1 mm, the loop
+    # coasts and stops.
+    kw = dict(plant=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), controller=TipController(RIG, MSX_CONTROL))
+    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=SafetyConfig(max_coast_mm=1.0, max_carry_mm=4.0), **kw)
+    assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
+    err = np.linalg.norm(log.log["tip_measured_mm"] - log.log["tip_true_mm"], axis=1)[:-1]
+    assert err.max() < 0.1 and int(Status.COASTING) not in log.log["status"].tolist()
+    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=SafetyConfig(max_coast_mm=1.0, max_carry_mm=None), **kw)
+    assert result.code == Status.STALE_LOCALIZATION and 2.0 < result.t_s < 4.5
+    assert any("(limit 1 mm)" in r for r in log.event_reasons)
+    # A carry limit shorter than the window's stretch stops the run as well, after that far.
+    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=SafetyConfig(max_coast_mm=1.0, max_carry_mm=2.0), **kw)
+    assert result.code == Status.STALE_LOCALIZATION and any("(limit 2 mm)" in r for r in log.event_reasons)
+
+
+def test_the_carry_limit_falls_back_to_the_coast_limit():
+    assert SafetyConfig(max_coast_mm=1.5, max_carry_mm=None).carry_limit_mm == 1.5
+    assert SafetyConfig().carry_limit_mm == 3.0
+    assert SafetyConfig(max_coast_mm=1.5, max_carry_mm=5.0).carry_limit_mm == 5.0
+    assert SafetyConfig(max_coast_mm=None, max_carry_mm=None).carry_limit_mm is None
+    with pytest.raises(Exception, match="max_carry_mm"):
+        SafetyConfig(max_carry_mm=0.0)
 
 
 class _StopsAtTheTissue(GroundTruthSensor):

@@ -20,8 +20,8 @@ One tick at time ``t`` (seconds since the loop started):
    10 mm or with both ends at tissue, taken as a partial view); a view longer than the needle is
    placed from the end the prediction agrees with, a shorter one with an end where the
    prediction puts that end from that end; any other partial view is placed from the
-   prediction, for at most ``max_coast_mm`` of predicted travel since a trusted view fixed the
-   needle's place;
+   prediction, for at most ``max_carry_mm`` of predicted travel along the axis since a trusted
+   view fixed the needle's place (``max_coast_mm`` when that is None);
 3. ``control``:  ``currents = controller.step(pose, reference(t), dt)``, then the tracking and
    command checks;
 4. ``driver``:   ``set_currents`` and ``read_currents`` (each bounded by a timeout), the read-back check;
@@ -395,11 +395,12 @@ def run_servo(
                     # contradict it along the axis: the model may carry it only as far as it may coast.
                     u = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
                     along_blind_mm += abs(float((np.asarray(predicted[0]) - pose_for_prediction[0]) @ u))
-                    if safety.max_coast_mm is None or along_blind_mm <= safety.max_coast_mm:
+                    carry = safety.carry_limit_mm
+                    if carry is None or along_blind_mm <= carry:
                         measurement = contain_in_needle(measurement, predicted[0], 2.0 * half_mm, slack_mm=slack)
                     else:
                         measurement = missing(f"only part of the needle seen while the model moved it {along_blind_mm:.2f} mm "
-                                              f"along its axis (limit {safety.max_coast_mm:g} mm): its place along the axis is unknown")
+                                              f"along its axis (limit {carry:g} mm): its place along the axis is unknown")
                 else:
                     measurement = missing("only part of the needle seen, and no prediction to place it from")
             # A view that fixes the needle's place along its axis ends the partial-view carry, but

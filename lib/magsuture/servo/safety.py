@@ -116,8 +116,17 @@ class SafetyConfig:
         Longest time without a trusted localization before a stop.
     max_coast_mm : float or None
         Longest distance the predicted tip may travel from the last trusted pose
-        without a trusted localization before a stop, and the most a partial view may be
-        carried along the axis by the prediction (None: time only, partial views without bound).
+        without a trusted localization before a stop (None: time only), and, when
+        ``max_carry_mm`` is None, the most a partial view may be carried along the axis
+        by the prediction (both None: partial views without bound).
+    max_carry_mm : float or None
+        The most the model's prediction may carry a partial view along the needle's axis
+        since a view fixed the needle's place on it. A partial view measures the axis
+        (across it, and the heading) every tick, which a coasted tick does not: only the
+        slide along it is the model's, so it may go further than a coast (3 mm: in servo
+        scene D seed 1 the needle slid 1.9 mm through a still window between a film of
+        blood over its tail and the tissue over its tip, and the carried estimate ended
+        0.04 mm nearer the truth than it began). None: ``max_coast_mm``.
     max_jump_mm, max_jump_deg : float
         Largest plausible difference between a measurement and the predicted pose.
     workspace_margin_mm : float or None
@@ -189,6 +198,7 @@ class SafetyConfig:
 
     stale_timeout_s: float = 2.0
     max_coast_mm: float | None = 1.0
+    max_carry_mm: float | None = 3.0
     max_jump_mm: float = 2.0
     max_jump_deg: float = 8.0
     workspace_margin_mm: float | None = None
@@ -226,7 +236,7 @@ class SafetyConfig:
         positive = ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s",
                     "acquire_timeout_s", "acquire_radius_mm", "acquire_max_deg", "acquire_still_mm", "acquire_still_deg",
                     "still_min_predicted_mm", "still_max_fraction", "still_friction_margin")
-        optional = tuple(n for n in ("search_radius_mm", "max_coast_mm", "still_window_s") if getattr(self, n) is not None)
+        optional = tuple(n for n in ("search_radius_mm", "max_coast_mm", "max_carry_mm", "still_window_s") if getattr(self, n) is not None)
         for name in positive + optional:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"safety: {name} must be positive; got {getattr(self, name)}")
@@ -236,6 +246,11 @@ class SafetyConfig:
             raise ConfigError(f"safety: reseed_frames must be a whole number; got {self.reseed_frames}")
         if int(self.acquire_frames) != self.acquire_frames:
             raise ConfigError(f"safety: acquire_frames must be a whole number; got {self.acquire_frames}")
+
+    @property
+    def carry_limit_mm(self) -> float | None:
+        """How far a partial view may be carried along the axis (None: without bound)."""
+        return self.max_carry_mm if self.max_carry_mm is not None else self.max_coast_mm
 
     def to_dict(self) -> dict:
         return asdict(self)
