@@ -392,7 +392,7 @@ def run_servo(
                     measurement = contain_in_needle(measurement, acquisition.start_center_mm, 2.0 * half_mm, slack_mm=slack)
                 elif predicted is not None:
                     # While tracking the prior is the model's prediction, and a view placed from it cannot
-                    # contradict it along the axis: the model may carry it only as far as it may coast.
+                    # contradict it along the axis: the model may carry it only max_carry_mm.
                     u = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
                     along_blind_mm += abs(float((np.asarray(predicted[0]) - pose_for_prediction[0]) @ u))
                     carry = safety.carry_limit_mm

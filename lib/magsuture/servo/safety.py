@@ -125,8 +125,8 @@ class SafetyConfig:
         (across it, and the heading) every tick, which a coasted tick does not: only the
         slide along it is the model's, so it may go further than a coast (3 mm: in servo
         scene D seed 1 the needle slid 1.9 mm through a still window between a film of
-        blood over its tail and the tissue over its tip, and the carried estimate ended
-        0.04 mm nearer the truth than it began). None: ``max_coast_mm``.
+        blood over its tail and the tissue over its tip, and the carried estimate stayed
+        0.82-0.89 mm from the truth, its error when the window began). None: ``max_coast_mm``.
     max_jump_mm, max_jump_deg : float
         Largest plausible difference between a measurement and the predicted pose.
     workspace_margin_mm : float or None
