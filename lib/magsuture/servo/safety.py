@@ -17,7 +17,8 @@ trusted one; the answer is the pose to control on and a status:
   (more than ``max_jump_mm`` or ``max_jump_deg``, after the flip above), unless
   ``reseed_frames`` rejected measurements in a row agree with each other: then
   the prediction is the one that went wrong (a few bad frames drew it away) and
-  the track is **re-seeded** on the measurements;
+  the track is **re-seeded** on the measurements, unless they see markedly less of
+  the needle than the view trusted just before (``reseed_shorter_mm``);
 * without a trusted measurement the loop **coasts** on the prediction;
 * without one for ``stale_timeout_s``, or once the coasted tip has travelled
   ``max_coast_mm`` from the last trusted pose (a slow needle may coast longer
@@ -173,7 +174,7 @@ class SafetyConfig:
         track: a shorter view of the same axis is as well explained by a part of the
         needle going unseen (blood over an end) as by the track being off, and does not
         outvote the longer view the track was built on. In the servo scenes each re-seed
-        that moved the track 2-5 mm off the needle was onto views 2.6-4.4 mm shorter than
+        that moved the track 2-5 mm off the needle was onto views 2.7-4.4 mm shorter than
         the view trusted a few ticks before; each that brought it back was onto longer
         ones (or at most 1.5 mm shorter). None: any view may re-seed.
     reseed_shorter_s : float
