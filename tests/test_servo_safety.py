@@ -202,58 +202,6 @@ def test_partial_views_placed_from_the_prediction_do_not_break_a_row_of_rejected
     assert reseeded != anchored
 
 
-def _seen(center, theta, tail_mm, tip_mm, basis="tail"):
-    """A view of the needle at ``center``/``theta`` that saw it from ``tail_mm`` to ``tip_mm`` along its axis."""
-    u = np.array([math.cos(theta), math.sin(theta)])
-    c = np.asarray(center, float)
-    return Measurement(c, float(theta), True, "", 0.0, np.array([c + tail_mm * u, c + tip_mm * u]), basis)
-
-
-@pytest.mark.parametrize("seen_mm, reseeded", [(12.4, False), (14.0, True), (15.1, True), (19.0, True)])
-def test_a_row_of_shorter_views_does_not_re_seed_the_track(seen_mm, reseeded):
-    # Servo scene D seed 4 at 59 s: the track saw 15.1 mm of the needle, placed from its tail; then a
-    # film of blood hid 2.7 mm of the tail, and five views placed from the end of what was left put
-    # the needle 2.7 mm ahead and re-seeded the track there, off the needle. A shorter row (by more
-    # than 2 mm) is rejected; one that sees as much, or more, re-seeds as before.
-    s = SafetySupervisor(RIG, SafetyConfig(reseed_frames=5, stale_timeout_s=10.0))
-    theta = 0.3
-    u = np.array([math.cos(theta), math.sin(theta)])
-    s.assess(_seen([0.0, 0.0], theta, -11.75, 3.35), 0.0, None)  # 15.1 mm seen, placed from its tail
-    predicted = (np.array([0.0, 0.0]), theta)
-    events = []
-    for k in range(6):
-        c = 2.7 * u
-        v = s.assess(_seen(c, theta, -11.75, -11.75 + seen_mm), 0.033 * (k + 1), predicted)
-        events += [code for code, _ in v.events]
-    assert (Status.LOCALIZATION_RESEEDED in events) == reseeded
-    if not reseeded:
-        assert v.status == Status.REJECTED_JUMP
-
-
-def test_shorter_views_may_re_seed_once_the_longer_one_is_old():
-    # The rule holds for reseed_shorter_s after the longer view: a needle whose view shortened for good
-    # (its tip entering the tissue) while the track drifted is re-seeded after that.
-    cfg = SafetyConfig(reseed_frames=5, stale_timeout_s=10.0, reseed_shorter_s=1.0)
-    s = SafetySupervisor(RIG, cfg)
-    theta = 0.3
-    u = np.array([math.cos(theta), math.sin(theta)])
-    s.assess(_seen([0.0, 0.0], theta, -11.75, 3.35), 0.0, None)
-    predicted = (np.array([0.0, 0.0]), theta)
-    t, when = 0.0, None
-    for _ in range(60):
-        t += 1 / 30
-        v = s.assess(_seen(2.7 * u, theta, -11.75, 0.65), t, predicted)  # 12.4 mm seen
-        if any(code == Status.LOCALIZATION_RESEEDED for code, _ in v.events):
-            when = t
-            break
-    assert when is not None and 1.0 < when < 1.3
-    # Off, shorter views re-seed at once.
-    s = SafetySupervisor(RIG, replace(cfg, reseed_shorter_mm=None))
-    s.assess(_seen([0.0, 0.0], theta, -11.75, 3.35), 0.0, None)
-    statuses = [s.assess(_seen(2.7 * u, theta, -11.75, 0.65), (k + 1) / 30, predicted).status for k in range(5)]
-    assert statuses[-1] == Status.OK
-
-
 def test_rejected_measurements_that_scatter_never_re_seed():
     s = SafetySupervisor(RIG, SafetyConfig(reseed_frames=3, stale_timeout_s=10.0))
     s.assess(_m(0.0, 0.0, 0.3), 0.0, None)

@@ -17,8 +17,7 @@ trusted one; the answer is the pose to control on and a status:
   (more than ``max_jump_mm`` or ``max_jump_deg``, after the flip above), unless
   ``reseed_frames`` rejected measurements in a row agree with each other: then
   the prediction is the one that went wrong (a few bad frames drew it away) and
-  the track is **re-seeded** on the measurements, unless they see markedly less of
-  the needle than the view trusted just before (``reseed_shorter_mm``);
+  the track is **re-seeded** on the measurements;
 * without a trusted measurement the loop **coasts** on the prediction;
 * without one for ``stale_timeout_s``, or once the coasted tip has travelled
   ``max_coast_mm`` from the last trusted pose (a slow needle may coast longer
@@ -168,18 +167,6 @@ class SafetyConfig:
     reseed_max_mm, reseed_max_deg : float
         A re-seed moves the track at most this far from the prediction; measurements
         further off are another object, however steady.
-    reseed_shorter_mm : float or None
-        Rejected views that see this much less of the needle than the last trusted view
-        that fixed its place, seen at most ``reseed_shorter_s`` before, do not re-seed the
-        track: a shorter view of the same axis is as well explained by a part of the
-        needle going unseen (blood over an end) as by the track being off, and does not
-        outvote the longer view the track was built on. In the servo scenes each re-seed
-        that moved the track 2-5 mm off the needle was onto views 2.7-4.4 mm shorter than
-        the view trusted a few ticks before; each that brought it back was onto longer
-        ones (or at most 1.5 mm shorter). None: any view may re-seed.
-    reseed_shorter_s : float
-        How long after that view the rule holds (s); rejected views go on being rejected
-        until then, and the stale timeout still applies.
     partial_view_slack_mm : float or None
         A localization that saw at most the needle's length minus this, without
         knowing which part, fixes the axis but not the place along it: its centre is
@@ -233,8 +220,6 @@ class SafetyConfig:
     reseed_frames: int = 5
     reseed_max_mm: float = 5.0
     reseed_max_deg: float = 25.0
-    reseed_shorter_mm: float | None = 2.0
-    reseed_shorter_s: float = 1.0
     occluder_tolerance_mm: float | None = 1.5
     end_match_mm: float | None = 1.0
     still_window_s: float | None = 2.0
@@ -311,14 +296,6 @@ class Assessment:
         return replace(self, theta=float(wrap_angle(float(self.theta) + math.pi)), **changes)
 
 
-def _seen_mm(m: Measurement) -> float | None:
-    """How much of the needle ``m`` saw (the distance between its visible ends, mm), or None when unknown."""
-    if m.visible_mm is None:
-        return None
-    ends = np.asarray(m.visible_mm, dtype=float)
-    return float(np.linalg.norm(ends[1] - ends[0])) if np.all(np.isfinite(ends)) else None
-
-
 class SafetySupervisor:
     """Stateful checks of one run (create one per run).
 
@@ -341,7 +318,6 @@ class SafetySupervisor:
         self._bad_readbacks = 0
         self._rejected: list[tuple[np.ndarray, float]] = []
         self._last_trusted_tip: np.ndarray | None = None
-        self._anchor_seen: tuple[float, float] | None = None  # (time, mm of needle seen) of the last trusted view that fixed its place
 
     def _tip(self, center: np.ndarray, theta: float) -> np.ndarray:
         return needle_endpoints(center, theta, 2.0 * self.half_length_mm)[0]
@@ -400,7 +376,7 @@ class SafetySupervisor:
                     status = Status.FLIPPED
                 if jump_mm > cfg.max_jump_mm or jump_deg > cfg.max_jump_deg:
                     reason = f"localization jumped {jump_mm:.2f} mm / {jump_deg:.1f} deg from the predicted pose"
-                    near = jump_mm <= cfg.reseed_max_mm and jump_deg <= cfg.reseed_max_deg and not self._sees_less(measurement, t_s)
+                    near = jump_mm <= cfg.reseed_max_mm and jump_deg <= cfg.reseed_max_deg
                     if self._consistent_rejection(center, theta, near):
                         events.append((Status.LOCALIZATION_RESEEDED, (
                             f"track re-seeded: {len(self._rejected)} rejected measurements in a row agree with each other, "
@@ -414,10 +390,6 @@ class SafetySupervisor:
             reason = measurement.reason or "no localization"
         if status != Status.REJECTED_JUMP and (anchored or center is None):
             self._rejected = []
-        if center is not None and anchored and measurement.ok:
-            seen = _seen_mm(measurement)
-            if seen is not None:
-                self._anchor_seen = (t_s, seen)
         if center is not None:
             self._last_trusted_t = t_s
             self._last_trusted_tip = self._tip(center, theta)
@@ -447,14 +419,6 @@ class SafetySupervisor:
         if predicted is None:
             return Assessment(None, None, status, None, events)
         return Assessment(np.asarray(predicted[0], dtype=float), float(predicted[1]), status, None, events)
-
-    def _sees_less(self, measurement: Measurement, t_s: float) -> bool:
-        """Whether ``measurement`` sees ``reseed_shorter_mm`` less of the needle than the last trusted view that fixed its place."""
-        cfg = self.config
-        if cfg.reseed_shorter_mm is None or self._anchor_seen is None or t_s - self._anchor_seen[0] > cfg.reseed_shorter_s:
-            return False
-        seen = _seen_mm(measurement)
-        return seen is not None and seen < self._anchor_seen[1] - cfg.reseed_shorter_mm
 
     def _consistent_rejection(self, center: np.ndarray, theta: float, near: bool) -> bool:
         """Remember a rejected measurement; whether the last ``reseed_frames`` of them agree with each other.
