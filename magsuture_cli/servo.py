@@ -41,7 +41,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--stale-timeout", "stale_timeout_s", type=float, default=2.0, help="Zero the coils after this long without a trusted localization, s.")
 @click.option("--max-coast", "max_coast_mm", type=float, default=1.0,
               help="... or once the predicted tip has moved this far from the last trusted pose without one, mm (0: time only).")
-@click.option("--max-carry", "max_carry_mm", type=float, default=3.0, show_default=True,
+@click.option("--max-carry", "max_carry_mm", type=click.FloatRange(min=0), default=3.0, show_default=True,
               help="How far the model may carry a partial view (the axis seen, not the place along it) along the axis, mm (0: as far as --max-coast).")
 @click.option("--acquire-frames", type=click.IntRange(min=0), default=5,
               help="Before the path starts, keep the coils off until this many consecutive localizations agree, near the path's start pose (0: trust the first one anywhere).")

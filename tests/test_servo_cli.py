@@ -79,6 +79,8 @@ def test_servo_refusals(tmp_path, short_path, capsys):
     assert "nosuch" in capsys.readouterr().err
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--friction-compensation", "-1"]) == 1
     assert "friction_compensation must be >= 0; got -1.0" in capsys.readouterr().err
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--max-carry", "-1"]) == 2
+    assert "--max-carry" in capsys.readouterr().err
 
 
 def test_servo_logs_the_friction_feedforward_and_the_stillness_limits(tmp_path, short_path):
@@ -88,6 +90,7 @@ def test_servo_logs_the_friction_feedforward_and_the_stillness_limits(tmp_path, 
     gains = json.loads(read_servo_log(log).attrs["gains"])
     assert gains["controller"]["friction_compensation"] == 0.5
     assert gains["safety"]["still_window_s"] == 2.0 and gains["safety"]["still_friction_margin"] == 1.5
+    assert gains["safety"]["max_carry_mm"] == 3.0 and gains["safety"]["max_coast_mm"] == 1.0
     assert "friction_force_N: 6.7e-05" in read_servo_log(log).attrs["rig_yaml"]
 
 
