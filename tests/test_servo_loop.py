@@ -566,8 +566,12 @@ def test_a_rejected_view_does_not_renew_the_partial_view_carry(tmp_path):
     np.testing.assert_array_equal(driver.applied_A, 0.0)
 
 
-class _TailOnlyFor(GroundTruthSensor):
-    """The true pose, but for a while only 8 mm by the tail are seen (both ends called visible)."""
+class _PartlySeenFor(GroundTruthSensor):
+    """The true pose, but from ``t0`` to ``t1`` only part of the needle is seen (both ends called visible).
+
+    Subclasses say which part: ``seen(m, u)`` gives its ends, shape (2, 2), for the true measurement
+    ``m`` and its unit heading ``u``; the centre reported is their midpoint.
+    """
 
     def __init__(self, t0, t1):
         super().__init__()
@@ -577,10 +581,16 @@ class _TailOnlyFor(GroundTruthSensor):
         m = super().measure(frame, t_s)
         if not (self.t0 <= t_s < self.t1):
             return m
-        u = np.array([np.cos(m.theta), np.sin(m.theta)])
-        tail = m.center_mm - 11.75 * u
-        seen = np.array([tail, tail + 8.0 * u])
+        seen = self.seen(m, np.array([np.cos(m.theta), np.sin(m.theta)]))
         return Measurement(seen.mean(axis=0), m.theta, True, "", 0.0, seen, "both")
+
+
+class _TailOnlyFor(_PartlySeenFor):
+    """For a while only 8 mm by the tail are seen."""
+
+    def seen(self, m, u):
+        tail = m.center_mm - 11.75 * u
+        return np.array([tail, tail + 8.0 * u])
 
 
 def test_a_short_partial_stretch_is_bridged_by_the_prediction(tmp_path):
@@ -603,27 +613,18 @@ def test_a_long_tail_only_stretch_is_placed_from_the_tail_where_the_prediction_p
     assert result.code == Status.STALE_LOCALIZATION and 3.0 < result.t_s < 6.0
 
 
-class _ThroughAWindow(GroundTruthSensor):
+class _ThroughAWindow(_PartlySeenFor):
     """For a while the needle is seen only through a still window, 10 mm wide across the path at x = -20..-10 mm.
 
-    The window's ends are not the needle's (both ends called visible), so the view fixes the
-    axis but not the place along it; the needle slides through it as a film of blood over the
-    tail and the tissue's edge at the tip would show it.
+    The window's ends are not the needle's, so the view fixes the axis but not the place along
+    it; the needle slides through it as a film of blood over the tail and the tissue's edge at
+    the tip would show it.
     """
 
-    def __init__(self, t0, t1):
-        super().__init__()
-        self.t0, self.t1 = t0, t1
-
-    def measure(self, frame, t_s, expect=None):
-        m = super().measure(frame, t_s)
-        if not (self.t0 <= t_s < self.t1):
-            return m
-        u = np.array([np.cos(m.theta), np.sin(m.theta)])
+    def seen(self, m, u):
         # Where the needle's axis crosses x = -20 and x = -10 (the path runs along +x here, the tail behind the tip).
         s0, s1 = ((np.array([-20.0, -10.0]) - m.center_mm[0]) / u[0])
-        seen = m.center_mm + np.outer(np.clip([s0, s1], -11.75, 11.75), u)
-        return Measurement(seen.mean(axis=0), m.theta, True, "", 0.0, seen, "both")
+        return m.center_mm + np.outer(np.clip([s0, s1], -11.75, 11.75), u)
 
 
 def test_a_needle_seen_through_a_still_window_is_carried_as_far_as_max_carry(tmp_path):
