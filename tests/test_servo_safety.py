@@ -365,3 +365,20 @@ def test_a_short_view_with_an_end_where_the_prediction_puts_one_is_placed_from_i
     for same, prior in ((_partial(-5.0, 5.0), true_center), (_partial(-L / 2, L / 2 - 1.0), true_center),
                         (_partial(-L / 2, L / 2 - 6.0, basis="tip"), true_center), (_partial(-L / 2, L / 2 - 6.0), true_center + 1.2 * u)):
         assert place_from_agreeing_end(same, prior, L) is same
+
+
+def test_a_turned_track_coasts_from_the_turned_pose():
+    # Servo scene D seed 77: at the start the loop turned the track by 180 deg (the localizer had named
+    # the tail the tip), the next view was rejected, and the coast check measured the predicted tip
+    # against the other end of the last trusted pose: 23.5 mm "unseen", a stop on the second tick.
+    cfg = SafetyConfig(max_coast_mm=1.0, stale_timeout_s=10.0)
+    turned = (np.array([0.0, 0.0]), 0.3 + math.pi)
+    s = SafetySupervisor(RIG, cfg)
+    s.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    s.turn_track()
+    v = s.assess(missing("blood"), 0.033, turned)
+    assert v.stop is None and v.status == Status.COASTING
+    unturned = SafetySupervisor(RIG, cfg)
+    unturned.assess(_m(0.0, 0.0, 0.3), 0.0, None)
+    v = unturned.assess(missing("blood"), 0.033, turned)
+    assert v.stop is not None and "23.50 mm unseen" in v.stop.reason

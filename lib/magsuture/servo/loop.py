@@ -425,6 +425,7 @@ def run_servo(
             if verdict is not None and pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
                 if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
                     verdict = verdict.turned()
+                    supervisor.turn_track()
                     measurement = measurement.reversed()
                     track_reversed = not track_reversed
                     event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
@@ -447,6 +448,7 @@ def run_servo(
                         f"{polarity.static_threshold:g}): the localizer follows something that is not the needle"))
                 elif evidence.reverse:
                     verdict = verdict.turned()
+                    supervisor.turn_track()
                     measurement = measurement.reversed()
                     track_reversed = not track_reversed
                     # The old integral was built on the wrong end; keep the slew state (no current step).

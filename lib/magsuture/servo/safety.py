@@ -317,7 +317,7 @@ class SafetySupervisor:
         self._lost = False
         self._bad_readbacks = 0
         self._rejected: list[tuple[np.ndarray, float]] = []
-        self._last_trusted_tip: np.ndarray | None = None
+        self._last_trusted: tuple[np.ndarray, float] | None = None  # the last trusted pose (centre, heading)
 
     def _tip(self, center: np.ndarray, theta: float) -> np.ndarray:
         return needle_endpoints(center, theta, 2.0 * self.half_length_mm)[0]
@@ -392,7 +392,7 @@ class SafetySupervisor:
             self._rejected = []
         if center is not None:
             self._last_trusted_t = t_s
-            self._last_trusted_tip = self._tip(center, theta)
+            self._last_trusted = (center, float(theta))
             if self._lost:
                 events.append((Status.LOCALIZATION_REGAINED, "localization regained"))
                 self._lost = False
@@ -409,8 +409,8 @@ class SafetySupervisor:
             what = "no trusted localization" if self._last_trusted_t is not None else "no localization since the start"
             stop = Stop(Status.STALE_LOCALIZATION, f"{what} for {stale_for:.2f} s (timeout {cfg.stale_timeout_s:g} s); last: {reason}")
             return Assessment(None, None, status, stop, events)
-        if predicted is not None and cfg.max_coast_mm is not None and self._last_trusted_tip is not None:
-            travel = float(np.linalg.norm(self._tip(np.asarray(predicted[0], dtype=float), float(predicted[1])) - self._last_trusted_tip))
+        if predicted is not None and cfg.max_coast_mm is not None and self._last_trusted is not None:
+            travel = float(np.linalg.norm(self._tip(np.asarray(predicted[0], dtype=float), float(predicted[1])) - self._tip(*self._last_trusted)))
             if travel > cfg.max_coast_mm:
                 stop = Stop(Status.STALE_LOCALIZATION, (
                     f"the tip travelled {travel:.2f} mm unseen ({stale_for:.2f} s without a trusted localization; "
@@ -419,6 +419,16 @@ class SafetySupervisor:
         if predicted is None:
             return Assessment(None, None, status, None, events)
         return Assessment(np.asarray(predicted[0], dtype=float), float(predicted[1]), status, None, events)
+
+    def turn_track(self) -> None:
+        """The loop turned the track by 180 degrees (tip and tail swapped): remember its poses turned too.
+
+        Without this the coast check measured the predicted tip against the other end of the
+        last trusted pose, a needle's length away, and stopped the run on the next missed view.
+        """
+        if self._last_trusted is not None:
+            self._last_trusted = (self._last_trusted[0], float(wrap_angle(self._last_trusted[1] + math.pi)))
+        self._rejected = []
 
     def _consistent_rejection(self, center: np.ndarray, theta: float, near: bool) -> bool:
         """Remember a rejected measurement; whether the last ``reseed_frames`` of them agree with each other.
