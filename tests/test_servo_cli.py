@@ -92,6 +92,10 @@ def test_servo_logs_the_friction_feedforward_and_the_stillness_limits(tmp_path, 
     assert gains["safety"]["still_window_s"] == 2.0 and gains["safety"]["still_friction_margin"] == 1.5
     assert gains["safety"]["max_carry_mm"] == 3.0 and gains["safety"]["max_coast_mm"] == 1.0
     assert "friction_force_N: 6.7e-05" in read_servo_log(log).attrs["rig_yaml"]
+    assert gains["safety"]["stuck_end_window_s"] == 2.0 and gains["safety"]["stuck_end_min_predicted_mm"] == 1.0
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal", "--seconds", "1",
+                          "--no-stuck-ends"]) == 0
+    assert json.loads(read_servo_log(log).attrs["gains"])["safety"]["stuck_end_window_s"] is None
 
 
 def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):

@@ -670,22 +670,34 @@ class _StopsAtTheTissue(GroundTruthSensor):
         return Measurement(edge - half * u, m.theta, True, "centre placed from the tip", 0.0, np.array([tail, edge]), "tip")
 
 
-@pytest.mark.parametrize("occluded", [True, False], ids=["band known", "band unknown"])
-def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occluded):
+@pytest.mark.parametrize("occluded, stuck_ends", [(True, True), (False, True), (False, False)],
+                         ids=["band known", "band unknown", "band unknown, no stuck-end check"])
+def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occluded, stuck_ends):
     # The tip starts 2 mm short of the band and the path takes it 4 mm in, while the localizer takes the
     # band's edge for the tip. Knowing the band, the loop places the needle from its tail instead and
-    # follows the path into the tissue. Not knowing it, the loop holds the needle at the edge, pushes it
-    # on, and stops only when the stillness check sees a needle that does not move with the currents.
+    # follows the path into the tissue. Not knowing it, the loop holds the needle at the edge until the
+    # model slid it 1 mm while that "tip" stayed put; from then on the views are partial and the model
+    # carries the needle on, 3 mm, then the loop stops with the needle in the tissue. Without that check
+    # the loop holds the needle at the edge, pushes it on, and stops only when the stillness check sees
+    # a needle that does not move with the currents.
     path = SuturePath(np.array([[-4.5, 0.0], [1.5, 0.0]]), 1.0)
     camera, driver, _ = simulated_rig(path, RIG, plant_config=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), rng=np.random.default_rng(0))
     result = run_servo(path, RIG, source=camera, sensor=_StopsAtTheTissue(), controller=TipController(RIG, MSX_CONTROL), driver=driver,
                        log_path=tmp_path / "servo.h5", loop=LoopConfig(settle_s=0.5),
+                       safety=SafetyConfig(stuck_end_window_s=2.0 if stuck_ends else None),
                        occluders_mm=[np.array([[-2.5, -15.0], [2.5, -15.0], [2.5, 15.0], [-2.5, 15.0]])] if occluded else None)
     log = read_servo_log(tmp_path / "servo.h5")
     err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
+    held = [r for c, r in zip(log.events["code"], log.event_reasons) if c == Status.END_HELD]
     if occluded:
+        # (The band's edge is taken as the tip while less than 1.5 mm of the needle is hidden; the
+        # stuck-end check may take those views as partial ones.)
         assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.2
         assert log.log["tip_true_mm"][-2][0] > 1.0
+    elif stuck_ends:
+        assert result.code == Status.STALE_LOCALIZATION and len(held) == 1 and "place along the axis the model's" in held[0]
+        assert any("(limit 3 mm)" in r for r in log.event_reasons)
+        assert log.log["tip_true_mm"][-2][0] > 0.0 and err[-1] < 1.5
     else:
         assert result.code == Status.LOCALIZATION_UNRESPONSIVE
         assert err[-1] > 2.0
@@ -733,3 +745,48 @@ def test_a_still_fibre_in_line_behind_the_needle_does_not_hold_it(tmp_path):
     result = run_servo(path, RIG, source=camera, sensor=_FibreBeyondTheTail(), controller=TipController(RIG, MSX_CONTROL), driver=driver,
                        log_path=tmp_path / "servo.h5", loop=LoopConfig(settle_s=0.5))
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.2
+
+
+class _TailIntoAFilm(GroundTruthSensor):
+    """A film over x < -28 mm hides the tail; the view ends at the film's edge and is placed from it as the tail.
+
+    So the network's end check places a needle that backs tail first into a dark film: the bar
+    stops at the film's edge, which it takes for the tail. On ``BACK_PATH`` the tail goes from
+    x = -27.5 to -23.5 mm and back to -29.5 mm: under the film from about 8.5 s on.
+    """
+
+    EDGE_X = -28.0
+
+    def measure(self, frame, t_s, expect=None):
+        m = super().measure(frame, t_s)
+        u = np.array([np.cos(m.theta), np.sin(m.theta)])
+        tail, tip = m.center_mm - 11.75 * u, m.center_mm + 11.75 * u
+        if tail[0] >= self.EDGE_X:
+            return replace(m, visible_mm=np.array([tail, tip]), basis="both")
+        edge = tail + (self.EDGE_X - tail[0]) / u[0] * u
+        return Measurement(edge + 11.75 * u, m.theta, True, "", 0.0, np.array([edge, tip]), "tail")
+
+
+# Forward 4 mm, then back 6 mm along the same line (the needle backs up tail first).
+BACK_PATH = SuturePath(np.array([[-4.0, -1.0], [0.0, -1.0], [-6.0, -1.0]]), 1.0)
+
+
+def test_a_view_placed_from_an_edge_that_stays_put_is_carried_by_the_model(tmp_path):
+    kw = dict(path=BACK_PATH, plant=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), controller=TipController(RIG, MSX_CONTROL))
+    result, log, _, _ = _run(tmp_path, sensor=_TailIntoAFilm(), **kw)
+    assert result.code == Status.END_OF_PATH
+    held = [(float(t), r) for t, c, r in zip(log.events["t_s"], log.events["code"], log.event_reasons) if c == Status.END_HELD]
+    assert len(held) == 1 and "the tail views are placed from stays put" in held[0][1]
+    # Found within a second of the tail going under the film (8.5 s), once the model slid the needle 1 mm.
+    assert 8.6 < held[0][0] < 9.6
+    t = log.log["t_s"][:-1]
+    err = np.linalg.norm(log.log["tip_measured_mm"] - log.log["tip_true_mm"], axis=1)[:-1]
+    # From then on the model carries the estimate with the needle: the error found stays about what it was.
+    at_found = err[np.searchsorted(t, held[0][0])]
+    assert err[t > held[0][0]].max() < at_found + 0.5
+    # Without the check the views hold the estimate at the film's edge while the needle runs back under it,
+    # 4 mm off within a second, until the stillness check stops the run.
+    result, log, _, _ = _run(tmp_path, sensor=_TailIntoAFilm(), safety=SafetyConfig(stuck_end_window_s=None), **kw)
+    assert result.code == Status.LOCALIZATION_UNRESPONSIVE
+    err = np.linalg.norm(log.log["tip_measured_mm"] - log.log["tip_true_mm"], axis=1)[:-1]
+    assert err.max() > 3.0

@@ -19,7 +19,9 @@ One tick at time ``t`` (seconds since the loop started):
    rest, so the view is placed from its other end (or, shorter than the needle by more than
    10 mm or with both ends at tissue, taken as a partial view); a view longer than the needle is
    placed from the end the prediction agrees with, a shorter one with an end where the
-   prediction puts that end from that end; any other partial view is placed from the
+   prediction puts that end from that end; a view placed from an end that stays put while
+   the model slides the needle is a partial view (:mod:`magsuture.servo.endmotion`: the end
+   is the edge of a film over the needle); any other partial view is placed from the
    prediction, for at most ``max_carry_mm`` of predicted travel along the axis since a trusted
    view fixed the needle's place (``max_coast_mm`` when that is None);
 3. ``control``:  ``currents = controller.step(pose, reference(t), dt)``, then the tracking and
@@ -66,6 +68,7 @@ from magsuture.localize.expectation import Expectation
 from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
+from magsuture.servo.endmotion import StuckEndCheck
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
 from magsuture.servo.sensors import (contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_from_agreeing_end,
                                      place_long_view)
@@ -264,6 +267,9 @@ def run_servo(
     stillness = (StillnessCheck(rig, safety.still_window_s, safety.still_min_predicted_mm, safety.still_max_fraction,
                                  safety.still_friction_margin)
                  if safety.still_window_s is not None else None)
+    stuck_ends = (StuckEndCheck(safety.stuck_end_window_s, safety.stuck_end_min_predicted_mm, safety.stuck_end_max_fraction,
+                                safety.stuck_end_hold_mm)
+                  if safety.stuck_end_window_s is not None else None)
     reference = Reference(path)
     half_mm = rig.needle_length_m * 1e3 / 2.0
     acquisition = StartAcquisition(safety, *start_pose(path, 2.0 * half_mm)) if int(safety.acquire_frames) > 0 else None
@@ -385,6 +391,18 @@ def run_servo(
                 if safety.end_match_mm is not None:
                     # Shorter: an end where the prior puts one is that end (the tail of a needle whose tip fades).
                     measurement = place_from_agreeing_end(measurement, prior, 2.0 * half_mm, slack_mm=slack, tolerance_mm=safety.end_match_mm)
+            if stuck_ends is not None:
+                if predicted is None or t_path0 is None:
+                    stuck_ends.reset()
+                else:
+                    u = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
+                    stuck_ends.advance(float((np.asarray(predicted[0]) - pose_for_prediction[0]) @ u))
+                    judged, found = stuck_ends.judge(t, measurement, predicted[0], float(predicted[1]))
+                    if judged is not measurement:
+                        # The view's end is an edge over the needle: only the visible part is known to be needle.
+                        measurement, slack = judged, 0.0
+                    if found is not None:
+                        event(Status.END_HELD, found, t)
             partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
             if partial:
                 if t_path0 is None:
@@ -426,6 +444,8 @@ def run_servo(
                 if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
                     verdict = verdict.turned()
                     supervisor.turn_track()
+                    if stuck_ends is not None:
+                        stuck_ends.reset()
                     measurement = measurement.reversed()
                     track_reversed = not track_reversed
                     event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
@@ -449,6 +469,8 @@ def run_servo(
                 elif evidence.reverse:
                     verdict = verdict.turned()
                     supervisor.turn_track()
+                    if stuck_ends is not None:
+                        stuck_ends.reset()
                     measurement = measurement.reversed()
                     track_reversed = not track_reversed
                     # The old integral was built on the wrong end; keep the slew state (no current step).

@@ -26,6 +26,10 @@ trusted one; the answer is the pose to control on and a status:
   ``still_max_fraction`` of what the currents certainly slide a needle (the model
   with the rig's breakaway friction and a margin) **stops**: the localizer follows
   a look-alike (:mod:`magsuture.servo.stillness`, run by the loop);
+* a view placed from an end that stays put in the dish while the model (its best
+  estimate, the rig's sliding friction) slides the needle 1 mm is a **partial view**
+  from then on: the end is the edge of something over the needle, and the model
+  carries the place along the axis (:mod:`magsuture.servo.endmotion`, run by the loop);
 * a trusted pose with either needle end outside the workspace (dish radius
   minus the rig's margin) **stops**, as does a tip error above
   ``max_tracking_error_mm`` (a runaway), a non-finite or over-limit command,
@@ -77,6 +81,7 @@ class Status(IntEnum):
     POLARITY_REVERSED = 55
     NEEDLE_ACQUIRED = 56
     LOCALIZATION_RESEEDED = 57
+    END_HELD = 58
     # stops
     END_OF_PATH = 100
     TIME_LIMIT = 101
@@ -194,6 +199,14 @@ class SafetyConfig:
     still_friction_margin : float
         How much stronger than the rig says the friction may be: the least motion is
         predicted with ``breakaway_ratio`` times this times the rig's sliding friction.
+    stuck_end_window_s : float or None
+        Window over which the end a view is placed from must move at least
+        ``stuck_end_max_fraction`` of the slide the model predicts (its best estimate,
+        the rig's sliding friction), once that is ``stuck_end_min_predicted_mm`` or more;
+        else the end is the edge of something over the needle and the view a partial one,
+        as are later views placed from an end within ``stuck_end_hold_mm`` of that edge
+        (:mod:`magsuture.servo.endmotion`). None: no such check.
+    stuck_end_min_predicted_mm, stuck_end_max_fraction, stuck_end_hold_mm : float
     """
 
     stale_timeout_s: float = 2.0
@@ -226,6 +239,10 @@ class SafetyConfig:
     still_min_predicted_mm: float = 1.0
     still_max_fraction: float = 0.3
     still_friction_margin: float = 1.5
+    stuck_end_window_s: float | None = 2.0
+    stuck_end_min_predicted_mm: float = 1.0
+    stuck_end_max_fraction: float = 0.3
+    stuck_end_hold_mm: float = 0.5
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -235,8 +252,9 @@ class SafetyConfig:
                 raise ConfigError(f"safety: {name} must be a non-negative number; got {value}")
         positive = ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s",
                     "acquire_timeout_s", "acquire_radius_mm", "acquire_max_deg", "acquire_still_mm", "acquire_still_deg",
-                    "still_min_predicted_mm", "still_max_fraction", "still_friction_margin")
-        optional = tuple(n for n in ("search_radius_mm", "max_coast_mm", "max_carry_mm", "still_window_s") if getattr(self, n) is not None)
+                    "still_min_predicted_mm", "still_max_fraction", "still_friction_margin", "stuck_end_min_predicted_mm",
+                    "stuck_end_max_fraction", "stuck_end_hold_mm")
+        optional = tuple(n for n in ("search_radius_mm", "max_coast_mm", "max_carry_mm", "still_window_s", "stuck_end_window_s") if getattr(self, n) is not None)
         for name in positive + optional:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"safety: {name} must be positive; got {getattr(self, name)}")

@@ -1,0 +1,151 @@
+"""Does the end a view is placed from move with the needle?
+
+A view that shows only part of the needle is placed from the end it takes for the
+needle's own (``basis`` ``tail`` or ``tip``). Where that end is really the edge of
+something lying over the needle (a film of blood, the tissue's rim, a shadow), it
+stays put in the dish while the needle slides under it, and every such view holds
+the estimate there: the controller sees a needle that lags its reference, pushes
+harder, and the needle runs away unseen. In servo scene D seed 1 at 85 s the
+needle backs tail first into a dark film; the mask ends at the film's edge, and
+views placed from it kept the estimate still while the needle slid 2 mm in 2 s.
+
+Per tick nothing tells such an edge from an end: both are where the bar stops.
+Over a second or two the needle's response does. This check sums, over each
+stretch of the last ``window_s`` that ends now, the slide along the axis that the
+dipole model predicts for the applied currents (with the rig's sliding friction:
+its best estimate, not the least motion :mod:`magsuture.servo.stillness` judges
+by), and compares it with how far the placing end went along the axis over the
+same stretch. When the model says at least ``min_predicted_mm`` and the end went
+less than ``max_fraction`` of it, the end is taken for the edge of something over
+the needle and the view for a partial one: the axis and the heading are the
+view's, the place along the axis the model's (the loop carries it for at most
+``max_carry_mm``). Views placed from an end within ``hold_mm`` of that edge are
+judged so from then on; one placed from an end elsewhere (the needle's own end,
+come out again) places the needle as before.
+
+The view's other end is no help: in D it is as often where the crest fades under
+blood as the needle's end. Placed from it when it moved with the model, a view in
+servo scene D seed 1 at 11 s put the needle 1.5 mm off (the prediction was 0.1 mm
+off).
+
+Unlike the stillness check this one stops nothing, so it may judge by the model's
+best estimate. In six servo runs traced tick by tick (network localizer, at the
+commit before this check: D seeds 1-4, B and C seed 1), an end stayed put so on 398
+ticks; on every one the true needle slid further than the end (a median 0.9 mm,
+0.33 mm or more on nine in ten), a median 0.81 of the model's slide against the
+end's 0.16.
+
+Which end a view is placed from is judged against the prediction's axis (the end
+behind the predicted centre or ahead of it), so a view whose heading the localizer
+turned by 180 degrees is judged with the same end's history.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import replace
+
+import numpy as np
+
+from magsuture.servo.sensors import Measurement
+
+__all__ = ["StuckEndCheck"]
+
+
+class StuckEndCheck:
+    """Windowed comparison of the motion of a view's placing end with the model's slide.
+
+    Parameters
+    ----------
+    window_s : float
+        Length of the window, seconds.
+    min_predicted_mm : float
+        Least slide along the axis the model must predict over a stretch of the window for the check to judge.
+    max_fraction : float
+        The placing end must move at least this fraction of the predicted slide.
+    hold_mm : float
+        Views placed from an end within this of a found edge (along the axis) stay partial.
+    """
+
+    def __init__(self, window_s: float, min_predicted_mm: float, max_fraction: float, hold_mm: float) -> None:
+        self.window_s = float(window_s)
+        self.min_predicted_mm = float(min_predicted_mm)
+        self.max_fraction = float(max_fraction)
+        self.hold_mm = float(hold_mm)
+        self._slid_mm = 0.0  # the model's signed slide along the axis, summed since the last reset
+        # Per placing end ("behind" or "ahead" of the predicted centre): (time, the end (2,), the summed slide then).
+        self._ends: dict[str, deque[tuple[float, np.ndarray, float]]] = {"behind": deque(), "ahead": deque()}
+        self._edges: dict[str, np.ndarray] = {}  # a found edge per placing end: where it lies, dish mm (2,)
+
+    def reset(self) -> None:
+        """Forget every end (no prediction, or the track turned: its ends swapped)."""
+        self._slid_mm = 0.0
+        for history in self._ends.values():
+            history.clear()
+        self._edges.clear()
+
+    def advance(self, slide_mm: float) -> None:
+        """Add the model's slide along the axis since the tick before (mm, signed along the predicted heading)."""
+        self._slid_mm += float(slide_mm)
+
+    def judge(self, t_s: float, m: Measurement, predicted_center_mm: np.ndarray, predicted_theta: float) -> tuple[Measurement, str | None]:
+        """``m``, or ``m`` as a partial view when the end it is placed from does not move with the needle.
+
+        Parameters
+        ----------
+        t_s : float
+            This tick's loop time.
+        m : Measurement
+            The view, placed (``basis`` ``tail`` or ``tip``) or not; only placed views with
+            known visible ends are judged.
+        predicted_center_mm : numpy.ndarray, shape (2,)
+        predicted_theta : float
+            The model's prediction for this tick.
+
+        Returns
+        -------
+        measurement : Measurement
+            ``m``, or, placed from an edge, the same view with its centre at the visible part's
+            midpoint and ``basis`` ``guess`` (a partial view; its reason says why).
+        found : str or None
+            When an edge was found on this tick, what the event log should say.
+        """
+        if not m.ok or m.visible_mm is None or m.basis not in ("tail", "tip"):
+            return m, None
+        t = float(t_s)
+        u = np.array([math.cos(predicted_theta), math.sin(predicted_theta)])
+        visible = np.asarray(m.visible_mm, dtype=float)
+        end = visible[0] if m.basis == "tail" else visible[1]
+        key = "ahead" if float((end - np.asarray(predicted_center_mm, dtype=float)) @ u) > 0 else "behind"
+        history = self._ends[key]
+        if history and t - history[-1][0] > self.window_s:
+            history.clear()  # no view from this end for a whole window: start afresh
+            self._edges.pop(key, None)
+        history.append((t, end, self._slid_mm))
+        while t - history[0][0] > self.window_s + 1e-6:
+            history.popleft()
+        edge = self._edges.get(key)
+        if edge is not None:
+            if abs(float((end - edge) @ u)) <= self.hold_mm:
+                return self._partial(m, f"its {m.basis} lies at the edge found to stay put while the needle slid"), None
+            del self._edges[key]  # the end is elsewhere now: the needle's own again
+        for t0, end0, slid0 in list(history)[:-1]:
+            # Every stretch of the window that ends now: an edge is found as soon as the model slid the needle
+            # far enough since the end stopped, not only once the whole window lies after that.
+            predicted = abs(self._slid_mm - slid0)
+            moved = abs(float((end - end0) @ u))
+            if predicted >= self.min_predicted_mm and moved < self.max_fraction * predicted:
+                break
+        else:
+            return m, None
+        self._edges[key] = end
+        why = (f"the {m.basis} views are placed from stays put ({moved:.2f} mm in {t - t0:.1f} s) while the model slid the needle "
+               f"{predicted:.2f} mm: taken for an edge over the needle, the view's place along the axis the model's")
+        return self._partial(m, why), why
+
+    @staticmethod
+    def _partial(m: Measurement, note: str) -> Measurement:
+        """``m`` with its centre at the visible part's midpoint and ``basis`` ``guess``: the place along the axis unknown."""
+        visible = np.asarray(m.visible_mm, dtype=float)
+        return replace(m, center_mm=visible.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
