@@ -67,8 +67,8 @@ from magsuture.rig import Rig
 from magsuture.localize.expectation import Expectation
 from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
-from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.endmotion import StuckEndCheck
+from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
 from magsuture.servo.sensors import (contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_from_agreeing_end,
                                      place_long_view)
@@ -400,7 +400,7 @@ def run_servo(
                     judged, found = stuck_ends.judge(t, measurement, predicted[0], float(predicted[1]))
                     if judged is not measurement:
                         # The view's end is an edge over the needle: only the visible part is known to be needle.
-                        measurement, slack = judged, 0.0
+                        measurement, slack = judged, (None if slack is None else 0.0)
                     if found is not None:
                         event(Status.END_HELD, found, t)
             partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
