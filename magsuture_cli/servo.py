@@ -56,7 +56,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--end-match", "end_match_mm", type=float, default=1.0,
               help="A view shorter than the needle with an end within this of where the dipole model puts that end is placed from it (a tail seen while the tip fades under blood), mm (0: never).")
 @click.option("--stuck-ends/--no-stuck-ends", default=True,
-              help="A view placed from an end that stays put while the dipole model slides the needle 1 mm (within 2 s) is placed from the prediction instead: that end is the edge of a film over the needle.")
+              help="A view placed from an end that stays put while the dipole model slides the needle 1 mm toward it (within 2 s) is placed from the prediction instead: that end is the edge of a film over the needle.")
 @click.option("--record-video", type=click.Path(dir_okay=False), default=None,
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=int, default=1, show_default=True, help="With --record-video: keep one frame in this many.")

@@ -37,7 +37,7 @@ def _check():
 
 def test_a_tail_that_stays_put_while_the_model_slides_the_needle_is_an_edge():
     check = _check()
-    ticks = _feed(check, 3.0, 1.0, lambda t: -20.0)  # the model: 1 mm/s; the tail: still
+    ticks = _feed(check, 3.0, -1.0, lambda t: -20.0)  # the model: 1 mm/s tail first; the tail: still
     found = [(t, why) for t, _, _, why in ticks if why is not None]
     assert len(found) == 1
     t_found, why = found[0]
@@ -52,9 +52,17 @@ def test_a_tail_that_stays_put_while_the_model_slides_the_needle_is_an_edge():
             assert "stays put" in judged.reason or "edge found" in judged.reason
 
 
+def test_a_needle_pushed_away_from_a_still_end_is_not_judged():
+    # The model slides the needle tip first while its tail stays put: held back (tissue, friction),
+    # or coming out from under a film whose edge the view then sees move.
+    check = _check()
+    ticks = _feed(check, 3.0, 1.0, lambda t: -20.0)
+    assert all(judged is m for _, m, judged, _ in ticks)
+
+
 def test_a_view_placed_from_the_needles_own_end_again_places_the_needle():
     check = _check()
-    _feed(check, 1.5, 1.0, lambda t: -20.0)
+    _feed(check, 1.5, -1.0, lambda t: -20.0)
     # The tail comes out from under the film, 1 mm from the edge: placed from it as before.
     m = _tail_view(-21.0)
     check.advance(DT)
@@ -64,20 +72,20 @@ def test_a_view_placed_from_the_needles_own_end_again_places_the_needle():
 
 def test_a_tail_that_moves_with_the_model_is_kept():
     check = _check()
-    ticks = _feed(check, 4.0, 1.0, lambda t: -20.0 + 0.5 * t)  # half the model's slide: a slower needle
+    ticks = _feed(check, 4.0, -1.0, lambda t: -20.0 - 0.5 * t)  # half the model's slide: a slower needle
     assert all(judged is m for _, m, judged, _ in ticks)
 
 
 def test_a_needle_the_model_barely_moves_is_not_judged():
     # 0.2 mm/s for 4 s: at most 0.4 mm in the window, below the 1 mm the check needs (friction may hold it).
     check = _check()
-    ticks = _feed(check, 4.0, 0.2, lambda t: -20.0)
+    ticks = _feed(check, 4.0, -0.2, lambda t: -20.0)
     assert all(judged is m for _, m, judged, _ in ticks)
 
 
 def test_views_placed_from_the_other_end_or_from_their_midpoint_are_not_judged():
     check = _check()
-    _feed(check, 1.5, 1.0, lambda t: -20.0)
+    _feed(check, 1.5, -1.0, lambda t: -20.0)
     both = Measurement(np.array([-8.0, 0.0]), 0.0, True, "", 0.0, np.array([[-20.0, 0.0], [4.0, 0.0]]), "both")
     assert check.judge(1.6, both, both.center_mm, 0.0) == (both, None)
     # The tip, on the other side of the predicted centre, has its own history: one tick of it judges nothing.
@@ -87,7 +95,7 @@ def test_views_placed_from_the_other_end_or_from_their_midpoint_are_not_judged()
 
 def test_reset_forgets_the_edge():
     check = _check()
-    _feed(check, 1.5, 1.0, lambda t: -20.0)
+    _feed(check, 1.5, -1.0, lambda t: -20.0)
     check.reset()
     m = _tail_view(-20.0)
     check.advance(DT)
@@ -95,7 +103,7 @@ def test_reset_forgets_the_edge():
 
 
 @settings(max_examples=40, deadline=None)
-@given(speed=st.floats(0.0, 3.0), follows=st.floats(0.35, 1.5), noise_mm=st.floats(0.0, 0.02), seed=st.integers(0, 2**16))
+@given(speed=st.floats(-3.0, 3.0), follows=st.floats(0.35, 1.5), noise_mm=st.floats(0.0, 0.02), seed=st.integers(0, 2**16))
 def test_an_end_that_moves_as_much_as_the_check_asks_is_never_an_edge(speed, follows, noise_mm, seed):
     # The end follows at least 0.35 of the model's slide (the check asks 0.3), with a little noise.
     rng = np.random.default_rng(seed)

@@ -15,13 +15,21 @@ stretch of the last ``window_s`` that ends now, the slide along the axis that th
 dipole model predicts for the applied currents (with the rig's sliding friction:
 its best estimate, not the least motion :mod:`magsuture.servo.stillness` judges
 by), and compares it with how far the placing end went along the axis over the
-same stretch. When the model says at least ``min_predicted_mm`` and the end went
-less than ``max_fraction`` of it, the end is taken for the edge of something over
-the needle and the view for a partial one: the axis and the heading are the
+same stretch. When the model slides the needle at least ``min_predicted_mm`` toward
+that end (under whatever hides it) and the end went less than ``max_fraction`` of
+that, the end is taken for the edge of something over the needle and the view for
+a partial one: the axis and the heading are the
 view's, the place along the axis the model's (the loop carries it for at most
 ``max_carry_mm``). Views placed from an end within ``hold_mm`` of that edge are
 judged so from then on; one placed from an end elsewhere (the needle's own end,
 come out again) places the needle as before.
+
+Only a slide toward the end counts. A needle the model pushes away from an end
+that stays put is as likely held back (in servo scene C seed 3 the tip pressed
+into the tissue and the needle stood still for 15 s while the model, which does
+not know the tissue's resistance, slid it on; the tail, the needle's own, stayed
+put), and the end of a needle coming out from under a film is found by the view
+as soon as it is out.
 
 The view's other end is no help: in D it is as often where the crest fades under
 blood as the needle's end. Placed from it when it moved with the model, a view in
@@ -30,10 +38,10 @@ off).
 
 Unlike the stillness check this one stops nothing, so it may judge by the model's
 best estimate. In six servo runs traced tick by tick (network localizer, at the
-commit before this check: D seeds 1-4, B and C seed 1), an end stayed put so on 398
+commit before this check: D seeds 1-4, B and C seed 1), an end stayed put so on 214
 ticks; on every one the true needle slid further than the end (a median 0.9 mm,
-0.33 mm or more on nine in ten), a median 0.81 of the model's slide against the
-end's 0.16.
+0.52 mm or more on nine in ten), a median 0.80 of the model's slide against the
+end's 0.15.
 
 Which end a view is placed from is judged against the prediction's axis (the end
 behind the predicted centre or ahead of it), so a view whose heading the localizer
@@ -130,10 +138,11 @@ class StuckEndCheck:
             if abs(float((end - edge) @ u)) <= self.hold_mm:
                 return self._partial(m, f"its {m.basis} lies at the edge found to stay put while the needle slid"), None
             del self._edges[key]  # the end is elsewhere now: the needle's own again
+        toward = 1.0 if key == "ahead" else -1.0  # the sense of a slide that takes the needle toward (under) this end
         for t0, end0, slid0 in list(history)[:-1]:
             # Every stretch of the window that ends now: an edge is found as soon as the model slid the needle
             # far enough since the end stopped, not only once the whole window lies after that.
-            predicted = abs(self._slid_mm - slid0)
+            predicted = toward * (self._slid_mm - slid0)
             moved = abs(float((end - end0) @ u))
             if predicted >= self.min_predicted_mm and moved < self.max_fraction * predicted:
                 break

@@ -20,7 +20,7 @@ One tick at time ``t`` (seconds since the loop started):
    10 mm or with both ends at tissue, taken as a partial view); a view longer than the needle is
    placed from the end the prediction agrees with, a shorter one with an end where the
    prediction puts that end from that end; a view placed from an end that stays put while
-   the model slides the needle is a partial view (:mod:`magsuture.servo.endmotion`: the end
+   the model slides the needle toward it is a partial view (:mod:`magsuture.servo.endmotion`: the end
    is the edge of a film over the needle); any other partial view is placed from the
    prediction, for at most ``max_carry_mm`` of predicted travel along the axis since a trusted
    view fixed the needle's place (``max_coast_mm`` when that is None);

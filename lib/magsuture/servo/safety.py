@@ -27,7 +27,7 @@ trusted one; the answer is the pose to control on and a status:
   with the rig's breakaway friction and a margin) **stops**: the localizer follows
   a look-alike (:mod:`magsuture.servo.stillness`, run by the loop);
 * a view placed from an end that stays put in the dish while the model (its best
-  estimate, the rig's sliding friction) slides the needle 1 mm is a **partial view**
+  estimate, the rig's sliding friction) slides the needle 1 mm toward it is a **partial view**
   from then on: the end is the edge of something over the needle, and the model
   carries the place along the axis (:mod:`magsuture.servo.endmotion`, run by the loop);
 * a trusted pose with either needle end outside the workspace (dish radius
@@ -201,8 +201,8 @@ class SafetyConfig:
         predicted with ``breakaway_ratio`` times this times the rig's sliding friction.
     stuck_end_window_s : float or None
         Window over which the end a view is placed from must move at least
-        ``stuck_end_max_fraction`` of the slide the model predicts (its best estimate,
-        the rig's sliding friction), once that is ``stuck_end_min_predicted_mm`` or more;
+        ``stuck_end_max_fraction`` of the slide toward it the model predicts (its best
+        estimate, the rig's sliding friction), once that is ``stuck_end_min_predicted_mm`` or more;
         else the end is the edge of something over the needle and the view a partial one,
         as are later views placed from an end within ``stuck_end_hold_mm`` of that edge
         (:mod:`magsuture.servo.endmotion`). None: no such check.
