@@ -52,11 +52,10 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import replace
 
 import numpy as np
 
-from magsuture.servo.sensors import Measurement
+from magsuture.servo.sensors import Measurement, as_partial_view
 
 __all__ = ["StuckEndCheck"]
 
@@ -136,7 +135,7 @@ class StuckEndCheck:
         edge = self._edges.get(key)
         if edge is not None:
             if abs(float((end - edge) @ u)) <= self.hold_mm:
-                return self._partial(m, f"its {m.basis} lies at the edge found to stay put while the needle slid"), None
+                return as_partial_view(m, f"its {m.basis} lies at the edge found to stay put while the needle slid"), None
             del self._edges[key]  # the end is elsewhere now: the needle's own again
         toward = 1.0 if key == "ahead" else -1.0  # the sense of a slide that takes the needle toward (under) this end
         for t0, end0, slid0 in list(history)[:-1]:
@@ -151,10 +150,4 @@ class StuckEndCheck:
         self._edges[key] = end
         why = (f"the {m.basis} views are placed from stays put ({moved:.2f} mm in {t - t0:.1f} s) while the model slid the needle "
                f"{predicted:.2f} mm: taken for an edge over the needle, the view's place along the axis the model's")
-        return self._partial(m, why), why
-
-    @staticmethod
-    def _partial(m: Measurement, note: str) -> Measurement:
-        """``m`` with its centre at the visible part's midpoint and ``basis`` ``guess``: the place along the axis unknown."""
-        visible = np.asarray(m.visible_mm, dtype=float)
-        return replace(m, center_mm=visible.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
+        return as_partial_view(m, why), why

@@ -358,9 +358,12 @@ def run_servo(
             t1 = time.perf_counter()
             stage = "localize"
             predicted = None
+            slide_mm = 0.0  # the model's slide along the predicted axis since the pose it predicts from (signed)
             if pose_for_prediction is not None:
                 c0, th0, i0, tp = pose_for_prediction
                 predicted = predict_pose(rig, c0, th0, i0, t - tp)
+                axis = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
+                slide_mm = float((np.asarray(predicted[0]) - c0) @ axis)
             expect = None
             if t_path0 is None:
                 expect = acquisition.expectation
@@ -395,8 +398,7 @@ def run_servo(
                 if predicted is None or t_path0 is None:
                     stuck_ends.reset()
                 else:
-                    u = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
-                    stuck_ends.advance(float((np.asarray(predicted[0]) - pose_for_prediction[0]) @ u))
+                    stuck_ends.advance(slide_mm)
                     judged, found = stuck_ends.judge(t, measurement, predicted[0], float(predicted[1]))
                     if judged is not measurement:
                         # The view's end is an edge over the needle: only the visible part is known to be needle.
@@ -411,8 +413,7 @@ def run_servo(
                 elif predicted is not None:
                     # While tracking the prior is the model's prediction, and a view placed from it cannot
                     # contradict it along the axis: the model may carry it only max_carry_mm.
-                    u = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
-                    along_blind_mm += abs(float((np.asarray(predicted[0]) - pose_for_prediction[0]) @ u))
+                    along_blind_mm += abs(slide_mm)
                     carry = safety.carry_limit_mm
                     if carry is None or along_blind_mm <= carry:
                         measurement = contain_in_needle(measurement, predicted[0], 2.0 * half_mm, slack_mm=slack)

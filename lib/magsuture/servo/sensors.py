@@ -31,6 +31,7 @@ __all__ = [
     "contain_in_needle",
     "place_long_view",
     "distrust_occluded_end",
+    "as_partial_view",
 ]
 
 
@@ -373,6 +374,16 @@ def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length
     return Measurement(c + shift * u, m.theta, True, "; ".join(x for x in (m.reason, note) if x), m.latency_s, m.visible_mm, m.basis)
 
 
+def as_partial_view(m: Measurement, note: str) -> Measurement:
+    """``m`` as a partial view: centre at the visible part's midpoint, ``basis`` ``guess``, ``note`` added to its reason.
+
+    For a view whose end is not the needle's (the tissue's rim, a film's edge): it fixes the
+    axis and the heading but not the place along the axis (:func:`is_partial_view`).
+    """
+    visible = np.asarray(m.visible_mm, dtype=float)
+    return replace(m, center_mm=visible.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
+
+
 def _distance_outside_mm(point: np.ndarray, polygon_mm: np.ndarray) -> float:
     """How far ``point`` lies outside ``polygon_mm`` (shape (P, 2)); 0 inside."""
     signed = cv2.pointPolygonTest(np.asarray(polygon_mm, dtype=np.float32).reshape(-1, 1, 2),
@@ -452,7 +463,7 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
     if all(hidden) or s_tip - s_tail < needle_length_mm - max_hidden_mm:
         which = "both sides end" if all(hidden) else f"{s_tip - s_tail:.1f} mm seen, its {'tip' if hidden[1] else 'tail'} side ending"
         note = f"{which} at the tissue, which may hide the rest: its place along the axis is unknown"
-        return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
+        return as_partial_view(m, note)
     side, keep = ("tip", "tail") if hidden[1] else ("tail", "tip")
     half = 0.5 * needle_length_mm
     center = ends[0] + half * u if keep == "tail" else ends[1] - half * u
@@ -461,7 +472,7 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
         if off > max_unconfirmed_off_mm:
             note = (f"the {side} side ends at the tissue, and the {keep}'s end, which the localizer had not confirmed, lies "
                     f"{off:.1f} mm from where the prediction puts it: its place along the axis is unknown")
-            return replace(m, center_mm=ends.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
+            return as_partial_view(m, note)
     unconfirmed = "" if m.basis == "both" else f" (the localizer had not confirmed the {keep}'s end)"
     note = f"the {side} side ends at the tissue, which hides the rest: centre placed from the {keep}{unconfirmed}"
     return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
