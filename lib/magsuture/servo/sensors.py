@@ -212,6 +212,11 @@ class LocalizerSensor:
         return Measurement(center, theta, True, getattr(est, "reason", "") or "", 0.0, visible, str(getattr(est, "basis", "") or ""))
 
 
+def _with_note(reason: str, note: str) -> str:
+    """``reason`` with ``note`` appended (``"; "`` between them, either may be empty)."""
+    return "; ".join(x for x in (reason, note) if x)
+
+
 def _seen_span(m: Measurement) -> tuple[float, float] | None:
     """The visible part of a midpoint-placed measurement along its axis, relative to its centre (mm), or None."""
     if not m.ok or m.visible_mm is None or m.basis not in ("both", "guess"):
@@ -328,7 +333,7 @@ def _placed_from(m: Measurement, span: tuple[float, float], keep: str, needle_le
     half = 0.5 * needle_length_mm
     along = span[0] + half if keep == "tail" else span[1] - half
     return replace(m, center_mm=np.asarray(m.center_mm, dtype=float) + along * u, basis=keep,
-                   reason="; ".join(x for x in (m.reason, note) if x))
+                   reason=_with_note(m.reason, note))
 
 
 def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length_mm: float = NEEDLE_LENGTH_MM, *,
@@ -371,7 +376,7 @@ def contain_in_needle(m: Measurement, prior_center_mm: np.ndarray, needle_length
     if shift == 0.0:
         return m
     note = f"{hi_seen - lo_seen:.1f} mm of the needle seen: centre moved {shift:+.1f} mm along it toward the prior"
-    return Measurement(c + shift * u, m.theta, True, "; ".join(x for x in (m.reason, note) if x), m.latency_s, m.visible_mm, m.basis)
+    return Measurement(c + shift * u, m.theta, True, _with_note(m.reason, note), m.latency_s, m.visible_mm, m.basis)
 
 
 def as_partial_view(m: Measurement, note: str) -> Measurement:
@@ -381,7 +386,7 @@ def as_partial_view(m: Measurement, note: str) -> Measurement:
     axis and the heading but not the place along the axis (:func:`is_partial_view`).
     """
     visible = np.asarray(m.visible_mm, dtype=float)
-    return replace(m, center_mm=visible.mean(axis=0), basis="guess", reason="; ".join(x for x in (m.reason, note) if x))
+    return replace(m, center_mm=visible.mean(axis=0), basis="guess", reason=_with_note(m.reason, note))
 
 
 def _distance_outside_mm(point: np.ndarray, polygon_mm: np.ndarray) -> float:
@@ -475,4 +480,4 @@ def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle
             return as_partial_view(m, note)
     unconfirmed = "" if m.basis == "both" else f" (the localizer had not confirmed the {keep}'s end)"
     note = f"the {side} side ends at the tissue, which hides the rest: centre placed from the {keep}{unconfirmed}"
-    return replace(m, center_mm=center, basis=keep, reason="; ".join(x for x in (m.reason, note) if x))
+    return replace(m, center_mm=center, basis=keep, reason=_with_note(m.reason, note))
