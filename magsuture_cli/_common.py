@@ -63,3 +63,27 @@ def existing_path() -> click.Path:
 
 def stderr_is_terminal() -> bool:
     return sys.stderr.isatty()
+
+
+def read_localizer_settings(config_file: str | None) -> dict:
+    """The localizer options in ``config_file`` (YAML of LocalizerConfig keys), ``{}`` for None.
+
+    Only the file's shape is checked here; the keys and values are checked by
+    :meth:`magsuture.localize.config.LocalizerConfig.from_mapping`, which names the file.
+    """
+    if not config_file:
+        return {}
+    from pathlib import Path
+
+    import yaml
+
+    from magsuture.errors import InputError
+
+    try:
+        settings = yaml.safe_load(Path(config_file).read_text())
+    except yaml.YAMLError as exc:
+        raise InputError(f"{config_file}: not valid YAML ({exc.__class__.__name__})") from None
+    settings = settings or {}
+    if not isinstance(settings, dict):
+        raise InputError(f"{config_file}: expected a mapping of localizer options, found {type(settings).__name__}")
+    return settings

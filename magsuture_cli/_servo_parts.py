@@ -113,8 +113,14 @@ def _literal(text: str):
 
 
 def make_sensor(kind: str, source: str, noise_mm: float, noise_deg: float, latency_s: float, dropout: float, rng, *,
-                dish=None, model=None, backend: str = "auto", threads: int | None = None):
-    """The pose sensor for ``--localizer``: the simulation's truth, or the network pipeline."""
+                dish=None, model=None, backend: str = "auto", threads: int | None = None, settings: dict | None = None,
+                settings_source: str | None = None):
+    """The pose sensor for ``--localizer``: the simulation's truth, or the network pipeline.
+
+    ``settings`` are localizer options (LocalizerConfig keys) for the network pipeline, read
+    from ``settings_source`` (named in errors); the input size is the model's, and the video
+    tracker stays off.
+    """
     if kind == "truth":
         if source != "sim":
             raise InputError("--localizer truth needs --source sim (a rig has no ground truth)")
@@ -136,12 +142,17 @@ def make_sensor(kind: str, source: str, noise_mm: float, noise_deg: float, laten
 
     model_dir = resolve_model_dir(model)
     card = read_model_card(model_dir)
-    runner = make_runner(model_dir, backend=backend, threads=threads)
     size = card.input_size[0]
-    # Warm the runtime up: its first call allocates and would look like a stale localization.
-    runner(np.zeros((1, 3, size, size), np.float32))
     # The loop tracks on its own, with the dipole model and the currents (magsuture.servo.safety): the
     # video tracker's Kalman filter knows neither and drags the pose after a wrong frame, so each
     # frame's own pose (the raw estimate) is what the supervisor judges.
-    localizer = Localizer(dish, runner, LocalizerConfig(input_size=size, tracking=False), rng=rng)
+    options = {**(settings or {}), "tracking": False}
+    options.setdefault("input_size", size)
+    config = LocalizerConfig.from_mapping(options, source=settings_source or "localizer options")
+    if config.input_size != size:
+        raise InputError(f"{settings_source}: input_size {config.input_size} does not match the model's {size} ({model_dir})")
+    runner = make_runner(model_dir, backend=backend, threads=threads)
+    # Warm the runtime up: its first call allocates and would look like a stale localization.
+    runner(np.zeros((1, 3, size, size), np.float32))
+    localizer = Localizer(dish, runner, config, rng=rng)
     return LocalizerSensor(localizer, estimate="raw", name=f"network ({model_dir.name})")

@@ -55,7 +55,6 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     import os
 
     import numpy as np
-    import yaml
 
     from magsuture.calib import detect_dish, median_frame
     from magsuture.errors import InputError
@@ -67,7 +66,7 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     from magsuture.nn.io import read_model_card
     from magsuture.video import VideoFileSource
 
-    from magsuture_cli._common import progress_bar
+    from magsuture_cli._common import progress_bar, read_localizer_settings
 
     log = logging.getLogger("msx.localize-video")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -76,11 +75,7 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     start, stop = _parse_frames(frames)
     model_dir = resolve_model_dir(model)
     card = read_model_card(model_dir)
-    settings = {}
-    if config_file:
-        settings = yaml.safe_load(Path(config_file).read_text()) or {}
-        if not isinstance(settings, dict):
-            raise InputError(f"{config_file}: expected a mapping of localizer options")
+    settings = read_localizer_settings(config_file)
     settings.setdefault("input_size", card.input_size[0])
     if no_tracking:
         settings["tracking"] = False

@@ -21,6 +21,8 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--model", default=None, help="Network localizer: model directory or name [default: the shipped model].")
 @click.option("--dish", "dish_file", type=click.Path(exists=True, dir_okay=False), default=None, help="Network localizer on a rig: dish.yaml (a simulation calibrates its own).")
 @click.option("--backend", type=click.Choice(["auto", "torch", "onnx"]), default="auto", help="Network localizer's inference runtime.")
+@click.option("--localizer-config", "localizer_config", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Network localizer: YAML of localizer options (LocalizerConfig keys, as localize-video --config; the video tracker stays off in the loop), e.g. configs/heavy-blood.yaml.")
 @click.option("--threads", type=int, default=None, help="Network localizer's inference threads.")
 @click.option("--rate", "rate_hz", type=float, default=30.0, help="Control rate, Hz.")
 @click.option("--seconds", "max_seconds", type=float, default=None, help="Stop after this many seconds even if the path is not done.")
@@ -61,7 +63,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=int, default=1, show_default=True, help="With --record-video: keep one frame in this many.")
 @click.option("--start-prior/--no-start-prior", default=True, help="At the first pose, call the end nearer the path's start the tip.")
-def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, threads, rate_hz, max_seconds,
+def command(path_file, log_file, rig_name, sim, source, driver, driver_options, localizer, category, model, dish_file, backend, localizer_config, threads, rate_hz, max_seconds,
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, friction_compensation, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
             max_coast_mm, max_carry_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, tissue_occludes,
@@ -85,11 +87,18 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     from magsuture.servo.loop import LoopConfig, run_servo
     from magsuture.servo.polarity import PolarityConfig
     from magsuture.servo.safety import SafetyConfig
-    from magsuture_cli._common import stderr_is_terminal
+    from magsuture_cli._common import read_localizer_settings, stderr_is_terminal
     from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, plant_config_from, rig_file_text
 
     if sim:
         source, driver = "sim", "sim"
+    if localizer_config and localizer != "network":
+        raise InputError(f"--localizer-config {localizer_config}: localizer options apply to --localizer network only")
+    localizer_settings = read_localizer_settings(localizer_config)
+    if localizer_settings:
+        from magsuture.localize.config import LocalizerConfig
+
+        LocalizerConfig.from_mapping(localizer_settings, source=localizer_config)  # bad keys or values: refused before the scene is built
     path = read_path(path_file)
     rig = load_rig(rig_name)
     rng = np.random.default_rng(seed)
@@ -110,7 +119,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     if driver != "sim":
         drv = make_driver(driver, driver_options, rig)
     sensor = make_sensor(localizer, source, noise_mm, noise_deg, latency_ms / 1e3, dropout, rng, dish=dish, model=model,
-                         backend=backend, threads=threads)
+                         backend=backend, threads=threads, settings=localizer_settings, settings_source=localizer_config)
     controller = TipController(rig, ControllerConfig(
         gain_per_s=gain_per_s, integral_gain_per_s2=integral_gain_per_s2, friction_compensation=friction_compensation,
         feedback_limit_mm_s=feedback_limit_mm_s, tip_speed_limit_mm_s=tip_speed_limit_mm_s, reverse=reverse,
@@ -118,6 +127,10 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     environment = category if source == "sim" else "rig"
     attrs = {"rig_yaml": rig_file_text(rig_name), "environment": environment, "source": source, "driver": driver, "localizer": localizer,
              "path_file": str(path_file), "plant": plant_preset if source == "sim" else "none", "seed": int(seed)}
+    if localizer_settings:
+        import json
+
+        attrs["localizer_options"] = json.dumps(localizer_settings, sort_keys=True)
     live = stderr_is_terminal()
 
     def progress(info: dict) -> None:

@@ -297,3 +297,42 @@ def test_a_thread_as_wide_as_the_needles_interior_is_not_taken_for_its_tail():
     # Told the tip lies behind when it lies ahead, the thread is not cut: the bevel end is looked at instead.
     wrong = search_bar(img, c_px, -h_px, PPM, W, L)
     assert wrong is not None and np.linalg.norm(wrong.ends_px[1] - tail) / PPM > 3.0
+
+
+def faint_line_past_the_tail_scene(center_mm, theta, faint_mm, *, hidden_tip_mm=4.0, crest=(70, 80, 150), faint=(49, 52, 129),
+                                   blood=(40, 40, 120)):
+    """As :func:`blood_scene`, with a faint light line (30% of the crest's contrast) going on ``faint_mm`` in line beyond the
+    tail, and the tip's last ``hidden_tip_mm`` unseen (under the tissue), so that the two together fit the needle."""
+    rng = np.random.default_rng(3)
+    img = np.empty((1024, 1280, 3), np.uint8)
+    img[:] = blood
+    tip, tail = (DISH.mm_to_px(p) for p in needle_endpoints(np.asarray(center_mm, float), theta, L))
+    d = (tip - tail) / np.linalg.norm(tip - tail)
+    bar(img, tail, tip - hidden_tip_mm * PPM * d, 0.15 * W, crest)
+    bar(img, tail - faint_mm * PPM * d, tail, 0.15 * W, faint)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0).astype(float) + rng.normal(0, 3.0, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), tip, tail
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 35.0])
+def test_a_faint_line_in_line_beyond_the_tail_is_left_out_at_a_higher_line_fraction(theta_deg):
+    theta = math.radians(theta_deg)
+    center = np.array([1.0, 2.0])
+    img, tip, tail = faint_line_past_the_tail_scene(center, theta, 3.0)
+    c_px, h_px = expected_px(center, theta)
+    low = search_line(img, c_px, h_px, PPM, W, L, fraction=0.25)
+    high = search_line(img, c_px, h_px, PPM, W, L, fraction=0.35)
+    assert low is not None and high is not None
+    # A quarter of the crest's score takes the faint line for the crest; 0.35 ends at the tail (the 2 mm
+    # averaging along the line blurs an end by up to 1 mm).
+    assert np.linalg.norm(low.ends_px[0] - tail) / PPM > 1.5
+    assert np.linalg.norm(high.ends_px[0] - tail) / PPM < 1.0
+    # The tip end is where the crest stops either way.
+    for found in (low, high):
+        assert abs(np.linalg.norm(found.ends_px[1] - tip) / PPM - 4.0) < 0.8
+
+
+def test_the_line_fraction_reaches_search_line_through_the_localizer_config():
+    with pytest.raises(ValueError, match="bar_search_line_fraction"):
+        LocalizerConfig(input_size=256, bar_search_line_fraction=1.5)
+    assert LocalizerConfig.from_mapping({"bar_search_line_fraction": 0.35}).bar_search_line_fraction == 0.35

@@ -105,3 +105,36 @@ def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):
     assert code == 1
     assert "servo stopped: the needle was not found at the path's start" in capsys.readouterr().err
     assert read_servo_log(log).log["status"][-1] == int(Status.ACQUISITION_FAILED)
+
+
+def test_servo_localizer_config_reaches_the_network_localizer_and_bad_ones_are_refused(tmp_path, short_path, capsys):
+    from magsuture.frames import DishCalibration
+    from magsuture_cli._servo_parts import make_sensor
+
+    cfg = tmp_path / "loc.yaml"
+    cfg.write_text("bar_search_below_mm: 20.5\nbar_search_line_fraction: 0.35\ntracking: true\n")
+    sensor = make_sensor("network", "sim", 0.0, 0.0, 0.0, 0.0, np.random.default_rng(0), dish=DishCalibration((640.0, 512.0), 500.0),
+                         threads=1, settings=yaml.safe_load(cfg.read_text()), settings_source=str(cfg))
+    config = sensor.localizer.config
+    assert config.bar_search_below_mm == 20.5 and config.bar_search_line_fraction == 0.35
+    assert config.tracking is False  # the loop tracks on its own
+    log = str(tmp_path / "servo.h5")
+    # The shipped file is valid; an unknown key or a bad value is refused with the file named, before any scene is built.
+    from pathlib import Path
+
+    from magsuture.localize.config import LocalizerConfig
+
+    shipped = Path(__file__).resolve().parents[1] / "configs" / "heavy-blood.yaml"
+    assert LocalizerConfig.from_mapping(yaml.safe_load(shipped.read_text())).bar_search_below_mm == 20.5
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer-config", str(shipped)]) == 1
+    assert "apply to --localizer network only" in capsys.readouterr().err
+    cfg.write_text("bar_serch_below_mm: 20.5\n")
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer", "network", "--localizer-config", str(cfg)]) == 1
+    err = capsys.readouterr().err
+    assert "bar_serch_below_mm" in err and str(cfg) in err
+    cfg.write_text("bar_search_line_fraction: 2\n")
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer", "network", "--localizer-config", str(cfg)]) == 1
+    assert "bar_search_line_fraction" in capsys.readouterr().err
+    cfg.write_text("- 1\n- 2\n")
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer", "network", "--localizer-config", str(cfg)]) == 1
+    assert "expected a mapping of localizer options" in capsys.readouterr().err

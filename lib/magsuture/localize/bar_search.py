@@ -271,6 +271,7 @@ def search_bar(
     min_line_length_mm: float = 12.0,
     min_line_contrast: float = 5.0,
     max_line_gap_mm: float = 2.0,
+    line_fraction: float = 0.25,
     tip_ahead: bool = True,
 ) -> BarFound | None:
     """Look for the needle's bar on lines near the expected axis, then for its thin line.
@@ -301,7 +302,7 @@ def search_bar(
         seen on both sides of it (a 5 mm band crossed at 20 degrees hides 5.3 mm).
     thin_line : bool
         When no bar is found, look for the needle's thin line (:func:`search_line`).
-    min_line_length_mm, min_line_contrast, max_line_gap_mm : float
+    min_line_length_mm, min_line_contrast, max_line_gap_mm, line_fraction : float
         Its :func:`search_line` limits.
     tip_ahead : bool
         The needle's tip lies ahead along ``heading_px`` (False: the heading is turned
@@ -338,7 +339,7 @@ def search_bar(
         return None
     return search_line(image, center_px, heading_px, px_per_mm, needle_width_mm, needle_length_mm, max_offset_mm=max_offset_mm,
                        max_angle_deg=max_angle_deg, min_length_mm=min_line_length_mm, min_contrast=min_line_contrast,
-                       max_gap_mm=max_line_gap_mm, tip_ahead=tip_ahead)
+                       max_gap_mm=max_line_gap_mm, fraction=line_fraction, tip_ahead=tip_ahead)
 
 
 def search_line(
@@ -355,6 +356,7 @@ def search_line(
     min_contrast: float = 5.0,
     max_gap_mm: float = 2.0,
     max_hidden_gap_mm: float = 7.0,
+    fraction: float = 0.25,
     tip_ahead: bool = True,
 ) -> BarFound | None:
     """Look for the needle's thin line near the expected axis: the needle under a film of blood.
@@ -388,6 +390,9 @@ def search_line(
     max_hidden_gap_mm : float
         Parts beyond wider gaps join while the whole fits the needle (the longest part
         must be half ``min_length_mm``), as in :func:`search_bar`.
+    fraction : float
+        A sample is on the line where its score is at least this fraction of the line's
+        90th percentile (and at least ``min_contrast``).
     tip_ahead : bool
         Where the bevel is followed, as :func:`search_bar`.
 
@@ -405,7 +410,7 @@ def search_line(
         return None
     p0, u, n, along, signed, background = found
     b = np.maximum(signed, 0.0)  # the crest: lighter than the blood (a dark thread is not it)
-    threshold = max(0.25 * float(np.percentile(b, 90)), float(min_contrast), _MIN_SIGNAL_RATIO * background)
+    threshold = max(float(fraction) * float(np.percentile(b, 90)), float(min_contrast), _MIN_SIGNAL_RATIO * background)
     good = b >= threshold
     # Where a bright spot lies on the line (the ring light's reflection) the crest is hidden, not absent.
     spot = _bright_spots(image, p0, u, n, along, float(px_per_mm), w)

@@ -148,6 +148,12 @@ class LocalizerConfig:
         blood leaves to see (:func:`magsuture.localize.bar_search.search_line`).
     bar_search_min_line_mm : float
         A shorter thin line is no needle (12 mm: threads are thin lines too).
+    bar_search_line_fraction : float
+        A sample is on the thin line where its score (the crest against the blood beside
+        it) is at least this fraction of the line's 90th percentile (0.25). Higher ends
+        the line sooner where it fades: under heavy blood a faint light line may go on in
+        line beyond the tail (servo scene D seed 3: a quarter of the crest's score over 2 mm),
+        and at 0.25 the line runs on along it.
     debias : bool
         Use the bias map (paper: yes).
     debias_alpha : float
@@ -200,6 +206,7 @@ class LocalizerConfig:
     bar_search_below_mm: float = 12.0
     bar_search_thin_line: bool = True
     bar_search_min_line_mm: float = 12.0
+    bar_search_line_fraction: float = 0.25
     debias: bool = True
     debias_alpha: float = DEFAULT_ALPHA
     debias_threshold: float = DEFAULT_THRESHOLD
@@ -259,6 +266,8 @@ class LocalizerConfig:
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
                 raise bad(name, "a positive number")
+        if not (0.0 < float(self.bar_search_line_fraction) < 1.0):
+            raise bad("bar_search_line_fraction", "a number in (0, 1)")
         if not (0.0 < float(self.debias_alpha) <= 1.0):
             raise bad("debias_alpha", "a number in (0, 1]")
         if not (0.0 < float(self.ransac_stop_probability) < 1.0):

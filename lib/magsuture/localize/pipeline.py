@@ -505,6 +505,7 @@ def _bar_estimate(
         min_length_mm=config.bar_search_min_length_mm,
         thin_line=config.bar_search_thin_line,
         min_line_length_mm=config.bar_search_min_line_mm,
+        line_fraction=config.bar_search_line_fraction,
         tip_ahead=not expect.turned,
     )
     if found is None:
