@@ -103,6 +103,9 @@ _LINE_SMOOTH_MM = 2.0
 # A sample counts toward its line's score up to this many times the least contrast (LED
 # spots crossing a line score ten times a faint crest).
 _LINE_CAP = 4.0
+# A sample is on the thin line where its score is at least this fraction of the line's 90th
+# percentile (LocalizerConfig.bar_search_line_fraction).
+DEFAULT_LINE_FRACTION = 0.25
 # A thin line longer than the needle by more than this runs on beyond it: not the needle;
 # nor one with another line (1.5 mm or more) in line within _LINE_RUNS_ON_MM beyond an end.
 # The line is searched this much beyond the needle's half-length either way.
@@ -271,7 +274,7 @@ def search_bar(
     min_line_length_mm: float = 12.0,
     min_line_contrast: float = 5.0,
     max_line_gap_mm: float = 2.0,
-    line_fraction: float = 0.25,
+    line_fraction: float = DEFAULT_LINE_FRACTION,
     tip_ahead: bool = True,
 ) -> BarFound | None:
     """Look for the needle's bar on lines near the expected axis, then for its thin line.
@@ -356,7 +359,7 @@ def search_line(
     min_contrast: float = 5.0,
     max_gap_mm: float = 2.0,
     max_hidden_gap_mm: float = 7.0,
-    fraction: float = 0.25,
+    fraction: float = DEFAULT_LINE_FRACTION,
     tip_ahead: bool = True,
 ) -> BarFound | None:
     """Look for the needle's thin line near the expected axis: the needle under a film of blood.

@@ -11,6 +11,7 @@ from typing import Any
 from magsuture.errors import ConfigError
 from magsuture.formats.common import reject_unknown_keys
 from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM
+from magsuture.localize.bar_search import DEFAULT_LINE_FRACTION
 from magsuture.localize.clusters import DEFAULT_EPS, DEFAULT_MIN_SAMPLES
 from magsuture.localize.debias import DEFAULT_ALPHA, DEFAULT_THRESHOLD
 from magsuture.localize.needle_points import DEFAULT_LENGTH_FACTOR
@@ -206,7 +207,7 @@ class LocalizerConfig:
     bar_search_below_mm: float = 12.0
     bar_search_thin_line: bool = True
     bar_search_min_line_mm: float = 12.0
-    bar_search_line_fraction: float = 0.25
+    bar_search_line_fraction: float = DEFAULT_LINE_FRACTION
     debias: bool = True
     debias_alpha: float = DEFAULT_ALPHA
     debias_threshold: float = DEFAULT_THRESHOLD
