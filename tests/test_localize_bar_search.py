@@ -130,49 +130,6 @@ def test_a_mask_of_less_than_half_the_needle_is_looked_past_in_the_frame(theta_d
     assert part.detected and np.linalg.norm(part.center_mm - center) > 6.0
 
 
-def test_a_mask_short_of_what_the_frame_can_show_is_looked_past_with_a_shortfall():
-    """bar_search_shortfall_mm: a 15 mm view is searched past when the whole needle could be
-    seen, and left alone when the expectation says a tissue hides the rest."""
-    from magsuture.frames import direction_bits
-
-    theta = math.radians(-20.0)
-    center = np.array([1.0, -2.0])
-    h = np.array([math.cos(theta), math.sin(theta)])
-    img, tip, tail = scene(center, theta)
-    d = (tip - tail) / np.linalg.norm(tip - tail)
-    n = np.array([-d[1], d[0]])
-    # A 3 mm drop of blood across the needle, from 3 to 6 mm behind its centre: the trace stops at it.
-    drop = DISH.mm_to_px(center - 4.5 * h)
-    bar(img, drop - 6 * PPM * n, drop + 6 * PPM * n, 3.0, (40, 40, 110))
-    geo = NetGeometry.around(DISH, 256)
-    marked = thread_mask(center, theta, -8.5, geo)  # the tip's 15 mm, to 3.25 mm behind the centre
-    up, left = direction_bits(theta)
-
-    def seen_mm(visible_mm, **options):
-        net = PlantedNetwork(marked, [float(up), float(left), 1.0, 1.0])
-        loc = Localizer(DISH, net, LocalizerConfig(input_size=256, **options), rng=np.random.default_rng(0))
-        raw = loc.process(img, 0, 0.0, expect=Expectation(center + 0.5 * h, theta, 5.0, 30.0, visible_mm=visible_mm)).raw
-        assert raw.detected
-        return float(np.linalg.norm(np.diff(DISH.px_to_mm(raw.seen_ends_px), axis=0))), raw
-
-    default, _ = seen_mm(None)
-    assert 13.0 < default < 17.0  # 15 mm is more than half the needle: the default does not search
-    whole, raw = seen_mm(None, bar_search_shortfall_mm=3.0)
-    assert whole == pytest.approx(L, abs=0.8) and np.linalg.norm(raw.center_mm - center) < 0.4
-    assert "found in the frame" in raw.reason
-    hidden, _ = seen_mm(16.0, bar_search_shortfall_mm=3.0)  # the rest lies under the tissue: nothing to look for
-    assert hidden == pytest.approx(default, abs=1e-6)
-
-
-def test_the_shortfall_and_the_expected_visible_length_are_validated():
-    with pytest.raises(ValueError, match="bar_search_shortfall_mm"):
-        LocalizerConfig(input_size=256, bar_search_shortfall_mm=-1.0)
-    assert LocalizerConfig.from_mapping({"bar_search_shortfall_mm": 3}).bar_search_shortfall_mm == 3
-    assert LocalizerConfig().bar_search_shortfall_mm is None
-    with pytest.raises(ValueError, match="visible_mm"):
-        Expectation(np.zeros(2), 0.0, 5.0, visible_mm=float("nan"))
-
-
 def test_a_needle_partly_under_a_plate_is_found_to_the_plate_and_called_seen_to_both_ends():
     theta = 0.0
     center = np.array([0.0, 0.0])

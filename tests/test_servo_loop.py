@@ -704,36 +704,6 @@ def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occl
     _assert_zeroed_last(log, result.code)
 
 
-class _RecordsExpectations(GroundTruthSensor):
-    def measure(self, frame, t_s, expect=None):
-        self.expects.append(expect)
-        return super().measure(frame, t_s)
-
-
-@pytest.mark.parametrize("occluded", [True, False], ids=["band known", "no band"])
-def test_the_localizer_is_told_how_much_of_the_predicted_needle_the_tissue_leaves_to_see(tmp_path, occluded):
-    # The path takes the tip 4 mm into the band: the tracking expectations say what lies outside it.
-    path = SuturePath(np.array([[-4.5, 0.0], [1.5, 0.0]]), 1.0)
-    camera, driver, _ = simulated_rig(path, RIG, plant_config=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), rng=np.random.default_rng(0))
-    sensor = _RecordsExpectations()
-    sensor.expects = []
-    band = np.array([[-2.5, -15.0], [2.5, -15.0], [2.5, 15.0], [-2.5, 15.0]])
-    result = run_servo(path, RIG, source=camera, sensor=sensor, controller=TipController(RIG, MSX_CONTROL), driver=driver,
-                       log_path=tmp_path / "servo.h5", loop=LoopConfig(settle_s=0.5), occluders_mm=[band] if occluded else None)
-    assert result.code == Status.END_OF_PATH
-    acquiring = SafetyConfig().acquire_max_deg
-    tracking = [e for e in sensor.expects if e is not None and e.max_angle_deg != acquiring]
-    assert len(tracking) > 30
-    if not occluded:
-        assert all(e.visible_mm is None for e in tracking)
-        return
-    first, last = tracking[0], tracking[-1]
-    tip_first = first.center_mm[0] + 11.75 * np.cos(first.theta)
-    tip_last = last.center_mm[0] + 11.75 * np.cos(last.theta)
-    assert tip_first < -2.5 and first.visible_mm == pytest.approx(23.5, abs=0.3)  # short of the band: all of it
-    assert tip_last > 1.0 and last.visible_mm == pytest.approx(23.5 - (tip_last + 2.5), abs=0.3)
-
-
 class _BothEndsToTheTissue(_StopsAtTheTissue):
     """Sees the needle up to the band's edge and calls both visible ends its ends (midpoint placed)."""
 

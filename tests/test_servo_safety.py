@@ -9,7 +9,7 @@ import pytest
 from magsuture.errors import ConfigError
 from magsuture.rig import Rig
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status
-from magsuture.servo.sensors import Measurement, contain_in_needle, distrust_occluded_end, is_partial_view, missing, unoccluded_length_mm
+from magsuture.servo.sensors import Measurement, contain_in_needle, distrust_occluded_end, is_partial_view, missing
 
 RIG = Rig()
 
@@ -220,17 +220,6 @@ def test_rejected_measurements_that_scatter_never_re_seed():
 # -- a view that ends at the tissue --------------------------------------------------------------------
 
 BAND = np.array([[-2.5, -15.0], [2.5, -15.0], [2.5, 15.0], [-2.5, 15.0]])  # the running suture's band, x in [-2.5, 2.5]
-
-
-@pytest.mark.parametrize("center_x, theta, hidden_mm", [(-20.0, 0.0, 0.0), (0.0, 0.0, 5.0), (-10.0, 0.0, 4.25), (-10.0, np.pi, 4.25),
-                                                         (0.0, np.pi / 2, 23.5), (0.0, np.pi / 4, 5.0 * np.sqrt(2.0))])
-def test_the_length_of_a_needle_outside_the_tissue(center_x, theta, hidden_mm):
-    visible = unoccluded_length_mm(np.array([center_x, 0.0]), theta, [BAND])
-    assert visible == pytest.approx(23.5 - hidden_mm, abs=0.3)
-    assert unoccluded_length_mm(np.array([center_x, 0.0]), theta, []) == 23.5
-    # Two bands: what either hides is hidden.
-    other = BAND + np.array([8.0, 0.0])
-    assert unoccluded_length_mm(np.array([4.0, 0.0]), 0.0, [BAND, other]) == pytest.approx(23.5 - 10.0, abs=0.3)
 
 
 def _placed_from_tip(tip_x, seen_from_x, length=23.5):

@@ -144,13 +144,6 @@ class LocalizerConfig:
         mark only the part over a light background, and a view of under half the needle
         does not fix its place along its axis. The search's result is taken only when it
         sees more of the needle.
-    bar_search_shortfall_mm : float or None
-        Also search the frame when the mask's view is shorter than what the expectation
-        says the frame can show (the whole needle, less what a known occluder such as the
-        tissue hides) by more than this (None: off; ``configs/heavy-blood.yaml``: 3 mm, the
-        slack of a whole view). Under a film the mask often misses the tail's last
-        millimetres where the frame still shows the needle; where the tissue hides the
-        rest, a short view is all there is to see and the search only costs time.
     bar_search_thin_line : bool
         When no bar is found, look for the needle's thin specular line, all a film of
         blood leaves to see (:func:`magsuture.localize.bar_search.search_line`).
@@ -212,7 +205,6 @@ class LocalizerConfig:
     bar_search_max_angle_deg: float = 8.0
     bar_search_min_length_mm: float = 6.0
     bar_search_below_mm: float = 12.0
-    bar_search_shortfall_mm: float | None = None
     bar_search_thin_line: bool = True
     bar_search_min_line_mm: float = 12.0
     bar_search_line_fraction: float = DEFAULT_LINE_FRACTION
@@ -275,8 +267,6 @@ class LocalizerConfig:
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v > 0):
                 raise bad(name, "a positive number")
-        if self.bar_search_shortfall_mm is not None and not (math.isfinite(float(self.bar_search_shortfall_mm)) and float(self.bar_search_shortfall_mm) >= 0.0):
-            raise bad("bar_search_shortfall_mm", "a length >= 0 mm, or null")
         if not (0.0 < float(self.bar_search_line_fraction) < 1.0):
             raise bad("bar_search_line_fraction", "a number in (0, 1)")
         if not (0.0 < float(self.debias_alpha) <= 1.0):

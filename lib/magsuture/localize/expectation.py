@@ -46,10 +46,6 @@ class Expectation:
         names the tail its tip asks in the localizer's sense (a closed loop's reversed
         track). What belongs to one physical end, the thread at the tail and the bevel
         at the tip, is then looked for at the other end of the heading.
-    visible_mm : float or None
-        How much of the expected needle the frame can show (mm): the caller knows where
-        something hides part of it (a closed loop's tissue band), the localizer does not.
-        None: all of it.
     """
 
     center_mm: np.ndarray
@@ -57,7 +53,6 @@ class Expectation:
     radius_mm: float
     max_angle_deg: float | None = None
     turned: bool = False
-    visible_mm: float | None = None
 
     def __post_init__(self) -> None:
         c = np.asarray(self.center_mm, dtype=float).reshape(-1)
@@ -67,8 +62,6 @@ class Expectation:
             raise InputError(f"expectation: radius_mm must be a positive number; got {self.radius_mm}")
         if self.max_angle_deg is not None and not (math.isfinite(self.max_angle_deg) and 0 < self.max_angle_deg <= 90):
             raise InputError(f"expectation: max_angle_deg must lie in (0, 90]; got {self.max_angle_deg}")
-        if self.visible_mm is not None and not (math.isfinite(self.visible_mm) and self.visible_mm >= 0):
-            raise InputError(f"expectation: visible_mm must be a length >= 0 mm or None; got {self.visible_mm}")
         object.__setattr__(self, "center_mm", c)
 
     def segment_mm(self, needle_length_mm: float) -> np.ndarray:

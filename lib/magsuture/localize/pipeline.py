@@ -727,7 +727,7 @@ class Localizer:
             and search is not None
             and search.expect is not None
             and frame_bgr is not None
-            and (analysis.estimate.status in _RETRY_STATUSES or self._seen_mm(analysis.estimate) < self._search_below_mm(search.expect))
+            and (analysis.estimate.status in _RETRY_STATUSES or self._seen_mm(analysis.estimate) < self.config.bar_search_below_mm)
         ):
             # Nothing found, or less than half the needle (a scrap fixes neither its axis nor its
             # place; a longer piece fixes the axis, not the place along it).
@@ -747,15 +747,6 @@ class Localizer:
             self.bias.update(analysis.mask, analysis.used_pixels, region=region)
             timings["debias"] += (time.perf_counter() - t3) * 1e3
         return raw
-
-    def _search_below_mm(self, expect: Expectation) -> float:
-        """A view of the needle shorter than this (mm) sends the localizer to the frame."""
-        below = float(self.config.bar_search_below_mm)
-        shortfall = self.config.bar_search_shortfall_mm
-        if shortfall is None:
-            return below
-        visible = float(self.config.needle_length_mm) if expect.visible_mm is None else float(expect.visible_mm)
-        return max(below, visible - float(shortfall))
 
     def _seen_mm(self, estimate: PoseEstimate) -> float:
         """Length of the needle an estimate saw (mm); 0 without a detection or its ends."""

@@ -71,7 +71,7 @@ from magsuture.servo.endmotion import StuckEndCheck
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
 from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
 from magsuture.servo.sensors import (contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_from_agreeing_end,
-                                     place_long_view, unoccluded_length_mm)
+                                     place_long_view)
 from magsuture.servo.stillness import StillnessCheck
 
 __all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
@@ -369,11 +369,8 @@ def run_servo(
                 expect = acquisition.expectation
             elif predicted is not None and safety.search_radius_mm is not None:
                 # Lines at twice the jump limit to the predicted axis are looked past (a crossing look-alike).
-                # Where the tissue hides part of the predicted needle, the localizer is told how much it can see.
-                visible = (unoccluded_length_mm(predicted[0], float(predicted[1]), occluders, 2.0 * half_mm)
-                           if occluders else None)
                 expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
-                                     min(90.0, 2.0 * safety.max_jump_deg), visible_mm=visible)
+                                     min(90.0, 2.0 * safety.max_jump_deg))
             if track_reversed and expect is not None:
                 # The localizer's heading is the loop's turned by 180 deg: tell it where to look in its own sense
                 # (a needle found in the frame itself takes the expectation's sense).

@@ -30,7 +30,6 @@ __all__ = [
     "is_partial_view",
     "contain_in_needle",
     "place_long_view",
-    "unoccluded_length_mm",
     "distrust_occluded_end",
     "as_partial_view",
 ]
@@ -395,40 +394,6 @@ def _distance_outside_mm(point: np.ndarray, polygon_mm: np.ndarray) -> float:
     signed = cv2.pointPolygonTest(np.asarray(polygon_mm, dtype=np.float32).reshape(-1, 1, 2),
                                   (float(point[0]), float(point[1])), True)
     return max(0.0, -float(signed))
-
-
-def unoccluded_length_mm(center_mm: np.ndarray, theta: float, occluders_mm: list[np.ndarray],
-                         needle_length_mm: float = NEEDLE_LENGTH_MM, *, step_mm: float = 0.25) -> float:
-    """How much of a needle at ``center_mm``, ``theta`` lies outside every occluder (mm).
-
-    Parameters
-    ----------
-    center_mm : numpy.ndarray, shape (2,)
-    theta : float
-        The needle's pose, dish mm and radians.
-    occluders_mm : list of numpy.ndarray, each (P, 2)
-        Polygons where the needle may be hidden (the tissue), dish mm.
-    needle_length_mm : float
-    step_mm : float
-        Spacing of the points the axis is judged at.
-
-    Returns
-    -------
-    float
-        The length not inside any polygon, to within ``step_mm``; the whole length
-        without occluders.
-    """
-    if not occluders_mm:
-        return float(needle_length_mm)
-    n = max(1, int(math.ceil(needle_length_mm / step_mm)))
-    u = np.array([math.cos(theta), math.sin(theta)])
-    s = ((np.arange(n) + 0.5) / n - 0.5) * needle_length_mm  # the midpoints of n equal pieces
-    points = np.asarray(center_mm, dtype=float) + s[:, None] * u
-    hidden = np.zeros(n, dtype=bool)
-    for polygon in occluders_mm:
-        contour = np.asarray(polygon, dtype=np.float32).reshape(-1, 1, 2)
-        hidden |= np.array([cv2.pointPolygonTest(contour, (float(x), float(y)), False) >= 0 for x, y in points])
-    return float(needle_length_mm) * float(np.count_nonzero(~hidden)) / n
 
 
 def distrust_occluded_end(m: Measurement, occluders_mm: list[np.ndarray], needle_length_mm: float = NEEDLE_LENGTH_MM, *,
