@@ -59,6 +59,8 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
               help="A view shorter than the needle with an end within this of where the dipole model puts that end is placed from it (a tail seen while the tip fades under blood), mm (0: never).")
 @click.option("--stuck-ends/--no-stuck-ends", default=True,
               help="A view placed from an end that stays put while the dipole model slides the needle 1 mm toward it (within 2 s) is placed from the prediction instead: that end is the edge of a film over the needle.")
+@click.option("--wrong-way-ends/--no-wrong-way-ends", default=False, show_default=True,
+              help="With --stuck-ends: a view placed from an end that goes the other way than the dipole model slides the needle (1 mm or more, within 2 s) is placed from the prediction instead (an experiment under heavy blood, off by default).")
 @click.option("--record-video", type=click.Path(dir_okay=False), default=None,
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=int, default=1, show_default=True, help="With --record-video: keep one frame in this many.")
@@ -67,7 +69,7 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, friction_compensation, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
             max_coast_mm, max_carry_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, tissue_occludes,
-            end_match_mm, stuck_ends, record_video, record_every, start_prior) -> None:
+            end_match_mm, stuck_ends, wrong_way_ends, record_video, record_every, start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     The coils stay off until the needle is found, steady, at the path's start
@@ -150,7 +152,8 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
                                                acquire_timeout_s=acquire_timeout_s, acquire_radius_mm=acquire_radius_mm,
                                                search_radius_mm=search_radius_mm if search_radius_mm > 0 else None,
                                                end_match_mm=end_match_mm if end_match_mm > 0 else None,
-                                               stuck_end_window_s=SafetyConfig.stuck_end_window_s if stuck_ends else None),
+                                               stuck_end_window_s=SafetyConfig.stuck_end_window_s if stuck_ends else None,
+                                               stuck_end_wrong_way=wrong_way_ends),
                            polarity=PolarityConfig(enabled=polarity_check, start_prior=start_prior),
                            loop=LoopConfig(rate_hz=rate_hz, realtime=realtime or source != "sim", max_seconds=max_seconds),
                            attrs=attrs, progress=progress,

@@ -60,6 +60,28 @@ def test_a_needle_pushed_away_from_a_still_end_is_not_judged():
     assert all(judged is m for _, m, judged, _ in ticks)
 
 
+@pytest.mark.parametrize("speed", [1.0, -1.0], ids=["pushed away from the end", "pushed toward it"])
+def test_an_end_that_goes_the_other_way_than_the_model_slides_the_needle_is_not_its_end(speed):
+    # Under heavy blood the view's tail may run on along something in line beyond it while the needle
+    # slides the other way (held-out servo scene D seed 6 at 20-22 s: 4 mm back while the model slid it on).
+    check = StuckEndCheck(window_s=2.0, min_predicted_mm=1.0, max_fraction=0.3, hold_mm=0.5, wrong_way=True)
+    ticks = _feed(check, 2.0, speed, lambda t: -20.0 - speed * t)
+    flagged = [(t, judged) for t, m, judged, _ in ticks if judged is not m]
+    assert flagged and 0.95 <= flagged[0][0] <= 1.1  # once both the slide and the end's run reach 1 mm
+    assert all(j.basis == "guess" and "the other way" in j.reason for _, j in flagged)
+    # Off (the default), the same views are kept as they are.
+    ticks = _feed(_check(), 2.0, speed, lambda t: -20.0 - speed * t)
+    assert all(judged is m for _, m, judged, _ in ticks)
+
+
+def test_an_end_that_jitters_about_a_still_place_is_not_taken_for_one_going_the_other_way():
+    rng = np.random.default_rng(3)
+    jitter = rng.uniform(-0.4, 0.4, 200)
+    check = StuckEndCheck(window_s=2.0, min_predicted_mm=1.0, max_fraction=0.3, hold_mm=0.5, wrong_way=True)
+    ticks = _feed(check, 3.0, 1.0, lambda t: -20.0 + jitter[int(round(t / DT))])
+    assert all(judged is m for _, m, judged, _ in ticks)
+
+
 def test_a_view_placed_from_the_needles_own_end_again_places_the_needle():
     check = _check()
     _feed(check, 1.5, -1.0, lambda t: -20.0)

@@ -704,6 +704,33 @@ def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occl
     _assert_zeroed_last(log, result.code)
 
 
+class _TailRunsBack(GroundTruthSensor):
+    """Sees the needle's tail and 15 mm of it, placed from the tail; from 1.0 s on the tail end runs back
+    along something in line behind it at 4 mm/s (as under heavy blood), for 1 s."""
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        u = np.array([math.cos(m.theta), math.sin(m.theta)])
+        half = RIG.needle_length_m * 500
+        tail = m.center_mm - half * u - 4.0 * min(max(t_s - 1.0, 0.0), 1.0) * u
+        return Measurement(tail + half * u, m.theta, True, "centre placed from the tail", 0.0, np.array([tail, tail + 15.0 * u]), "tail")
+
+
+@pytest.mark.parametrize("wrong_way", [True, False], ids=["--wrong-way-ends", "default"])
+def test_a_tail_that_runs_back_while_the_model_slides_the_needle_on_is_judged_with_the_option(tmp_path, wrong_way):
+    # The estimate follows the tail back and the controller drives the needle on after it, so the tail's
+    # run in the dish is slow; once it went 1 mm back while the model slid the needle 1 mm on, the
+    # option takes the views for partial ones (the drift stops; what had drifted stays until a view corrects it).
+    result, log, _, _ = _run(tmp_path, sensor=_TailRunsBack(), loop=LoopConfig(max_seconds=2.4),
+                             safety=SafetyConfig(stuck_end_wrong_way=wrong_way))
+    held = [(t, r) for t, c, r in zip(log.events["t_s"], log.events["code"], log.event_reasons) if c == Status.END_HELD]
+    if wrong_way:
+        assert held and all("the other way" in r for _, r in held) and all(1.0 < t <= 2.05 for t, _ in held)
+    else:
+        assert not held
+    assert result.code == Status.TIME_LIMIT
+
+
 class _BothEndsToTheTissue(_StopsAtTheTissue):
     """Sees the needle up to the band's edge and calls both visible ends its ends (midpoint placed)."""
 

@@ -24,7 +24,17 @@ view's, the place along the axis the model's (the loop carries it for at most
 judged so from then on; one placed from an end elsewhere (the needle's own end,
 come out again) places the needle as before.
 
-Only a slide toward the end counts. A needle the model pushes away from an end
+With ``wrong_way`` (``--wrong-way-ends``, off by default) an end that goes the other way
+than the model slides the needle, by ``min_predicted_mm`` and half the slide or more over a
+stretch of the window, is no end of this needle either: under heavy blood the view's tail
+may run on along something in line beyond it (held-out servo scene D seed 6 at 20-22 s:
+4 mm back while the model slid the needle on), and placed from it the estimate follows it
+back. Such a view is a partial one, for as long as its end keeps going the wrong way (no
+edge is held: the end does not stay put). A rigid needle's end goes where the needle goes;
+the rule asks the model only for the sense of the slide. It catches such an end late (after
+a millimetre each way), so it stops a drift rather than undoing it.
+
+Only a slide toward the end counts for an end that stays put. A needle the model pushes away from an end
 that stays put is as likely held back (in servo scene C seed 3 the tip pressed
 into the tissue and the needle stood still for 15 s while the model, which does
 not know the tissue's resistance, slid it on; the tail, the needle's own, stayed
@@ -73,13 +83,17 @@ class StuckEndCheck:
         The placing end must move at least this fraction of the predicted slide.
     hold_mm : float
         Views placed from an end within this of a found edge (along the axis) stay partial.
+    wrong_way : bool
+        Also take a view for a partial one when its end goes the other way than the model
+        slides the needle.
     """
 
-    def __init__(self, window_s: float, min_predicted_mm: float, max_fraction: float, hold_mm: float) -> None:
+    def __init__(self, window_s: float, min_predicted_mm: float, max_fraction: float, hold_mm: float, *, wrong_way: bool = False) -> None:
         self.window_s = float(window_s)
         self.min_predicted_mm = float(min_predicted_mm)
         self.max_fraction = float(max_fraction)
         self.hold_mm = float(hold_mm)
+        self.wrong_way = bool(wrong_way)
         self._slid_mm = 0.0  # the model's signed slide along the axis, summed since the last reset
         # Per placing end ("behind" or "ahead" of the predicted centre): (time, the end (2,), the summed slide then).
         self._ends: dict[str, deque[tuple[float, np.ndarray, float]]] = {"behind": deque(), "ahead": deque()}
@@ -141,10 +155,16 @@ class StuckEndCheck:
         for t0, end0, slid0 in list(history)[:-1]:
             # Every stretch of the window that ends now: an edge is found as soon as the model slid the needle
             # far enough since the end stopped, not only once the whole window lies after that.
-            predicted = toward * (self._slid_mm - slid0)
-            moved = abs(float((end - end0) @ u))
+            slid = self._slid_mm - slid0
+            predicted = toward * slid
+            along = float((end - end0) @ u)
+            moved = abs(along)
             if predicted >= self.min_predicted_mm and moved < self.max_fraction * predicted:
                 break
+            if self.wrong_way and abs(slid) >= self.min_predicted_mm and along * slid < 0 and moved >= max(self.min_predicted_mm, 0.5 * abs(slid)):
+                why = (f"the {m.basis} views are placed from went {moved:.2f} mm the other way in {t - t0:.1f} s while the model slid "
+                       f"the needle {abs(slid):.2f} mm: not the needle's end, the view's place along the axis the model's")
+                return as_partial_view(m, why), why
         else:
             return m, None
         self._edges[key] = end

@@ -268,7 +268,7 @@ def run_servo(
                                  safety.still_friction_margin)
                  if safety.still_window_s is not None else None)
     stuck_ends = (StuckEndCheck(safety.stuck_end_window_s, safety.stuck_end_min_predicted_mm, safety.stuck_end_max_fraction,
-                                safety.stuck_end_hold_mm)
+                                safety.stuck_end_hold_mm, wrong_way=safety.stuck_end_wrong_way)
                   if safety.stuck_end_window_s is not None else None)
     reference = Reference(path)
     half_mm = rig.needle_length_m * 1e3 / 2.0

@@ -207,6 +207,9 @@ class SafetyConfig:
         as are later views placed from an end within ``stuck_end_hold_mm`` of that edge
         (:mod:`magsuture.servo.endmotion`). None: no such check.
     stuck_end_min_predicted_mm, stuck_end_max_fraction, stuck_end_hold_mm : float
+    stuck_end_wrong_way : bool
+        With the check, also take a view whose end goes the other way than the model slides
+        the needle for a partial one (off by default; ``--wrong-way-ends``).
     """
 
     stale_timeout_s: float = 2.0
@@ -243,6 +246,7 @@ class SafetyConfig:
     stuck_end_min_predicted_mm: float = 1.0
     stuck_end_max_fraction: float = 0.3
     stuck_end_hold_mm: float = 0.5
+    stuck_end_wrong_way: bool = False
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
