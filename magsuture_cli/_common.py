@@ -65,11 +65,11 @@ def stderr_is_terminal() -> bool:
     return sys.stderr.isatty()
 
 
-def read_localizer_settings(config_file: str | None) -> dict:
-    """The localizer options in ``config_file`` (YAML of LocalizerConfig keys), ``{}`` for None.
+def read_options_yaml(config_file: str | None, what: str) -> dict:
+    """The options in ``config_file`` (an unstamped YAML mapping of ``what``), ``{}`` for None.
 
-    Only the file's shape is checked here; the keys and values are checked by
-    :meth:`magsuture.localize.config.LocalizerConfig.from_mapping`, which names the file.
+    Only the file's shape is checked here; the keys and values are checked by whoever takes
+    them (:meth:`magsuture.localize.config.LocalizerConfig.from_mapping`, PlantConfig), naming the file.
     """
     if not config_file:
         return {}
@@ -85,5 +85,5 @@ def read_localizer_settings(config_file: str | None) -> dict:
         raise InputError(f"{config_file}: not valid YAML ({exc.__class__.__name__})") from None
     settings = settings or {}
     if not isinstance(settings, dict):
-        raise InputError(f"{config_file}: expected a mapping of localizer options, found {type(settings).__name__}")
+        raise InputError(f"{config_file}: expected a mapping of {what}, found {type(settings).__name__}")
     return settings

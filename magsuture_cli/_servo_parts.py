@@ -23,16 +23,13 @@ def plant_config_from(preset: str, yaml_file: str | None, rig=None):
     """A PlantConfig: the preset (``ideal``: the model of ``rig``), then the YAML file's fields (unknown keys refused)."""
     from dataclasses import fields, replace
 
-    import yaml
-
     from magsuture.formats.common import reject_unknown_keys
     from magsuture.sim.plant import PlantConfig
+    from magsuture_cli._common import read_options_yaml
 
     config = PlantConfig.ideal(rig) if preset == "ideal" else PlantConfig()
     if yaml_file:
-        body = yaml.safe_load(Path(yaml_file).read_text()) or {}
-        if not isinstance(body, dict):
-            raise InputError(f"--plant-config {yaml_file}: expected a mapping of PlantConfig fields")
+        body = read_options_yaml(yaml_file, "PlantConfig fields")
         reject_unknown_keys(yaml_file, body, tuple(f.name for f in fields(PlantConfig)))
         try:
             config = replace(config, **body)

@@ -66,7 +66,7 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     from magsuture.nn.io import read_model_card
     from magsuture.video import VideoFileSource
 
-    from magsuture_cli._common import progress_bar, read_localizer_settings
+    from magsuture_cli._common import progress_bar, read_options_yaml
 
     log = logging.getLogger("msx.localize-video")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -75,7 +75,7 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     start, stop = _parse_frames(frames)
     model_dir = resolve_model_dir(model)
     card = read_model_card(model_dir)
-    settings = read_localizer_settings(config_file)
+    settings = read_options_yaml(config_file, "localizer options")
     settings.setdefault("input_size", card.input_size[0])
     if no_tracking:
         settings["tracking"] = False

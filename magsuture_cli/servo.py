@@ -89,14 +89,14 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     from magsuture.servo.loop import LoopConfig, run_servo
     from magsuture.servo.polarity import PolarityConfig
     from magsuture.servo.safety import SafetyConfig
-    from magsuture_cli._common import read_localizer_settings, stderr_is_terminal
+    from magsuture_cli._common import read_options_yaml, stderr_is_terminal
     from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, plant_config_from, rig_file_text
 
     if sim:
         source, driver = "sim", "sim"
     if localizer_config and localizer != "network":
         raise InputError(f"--localizer-config {localizer_config}: localizer options apply to --localizer network only")
-    localizer_settings = read_localizer_settings(localizer_config)
+    localizer_settings = read_options_yaml(localizer_config, "localizer options")
     if localizer_settings:
         from magsuture.localize.config import LocalizerConfig
 

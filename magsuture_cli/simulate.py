@@ -17,19 +17,6 @@ def _size(value: str) -> tuple[int, int]:
     return w, h
 
 
-def _plant_overrides(path: str | None) -> dict:
-    if not path:
-        return {}
-    import yaml
-
-    from magsuture.errors import InputError
-
-    data = yaml.safe_load(Path(path).read_text()) or {}
-    if not isinstance(data, dict):
-        raise InputError(f"{path}: expected a mapping of PlantConfig options")
-    return data
-
-
 @click.group("simulate")
 def command() -> None:
     """Render synthetic trials of the paper's bench with exact labels (labels.h5)."""
@@ -47,11 +34,11 @@ def video(category: str, seconds: float, seed: int, out: str, fps: float, size: 
     """Render one trial: the needle driven by random coil currents through a randomised scene."""
     from magsuture.sim.video import simulate_video
 
-    from magsuture_cli._common import progress_bar
+    from magsuture_cli._common import progress_bar, read_options_yaml
 
     with progress_bar(Path(out).name, None) as advance:
         sim = simulate_video(out, category=category, seconds=seconds, seed=seed, fps=fps, image_size=_size(size),
-                             plant=_plant_overrides(plant_config), progress=advance)
+                             plant=read_options_yaml(plant_config, "PlantConfig options"), progress=advance)
     click.echo(f"wrote {sim.video} ({sim.n_frames} frames, category {category}) and {sim.labels}")
 
 
@@ -64,7 +51,7 @@ def dataset(recipe: str, out: str, jobs: int) -> None:
     from magsuture.formats.recipe import read_recipe
     from magsuture.sim.video import simulate_dataset
 
-    from magsuture_cli._common import progress_bar
+    from magsuture_cli._common import progress_bar, read_options_yaml
 
     r = read_recipe(recipe)
     with progress_bar(f"simulate {r.name}", None) as advance:

@@ -31,11 +31,12 @@ may run on along something in line beyond it (held-out servo scene D seed 6 at 2
 4 mm back while the model slid the needle on), and placed from it the estimate follows it
 back. Such a view is a partial one, for as long as its end keeps going the wrong way (no
 edge is held: the end does not stay put). A rigid needle's end goes where the needle goes;
-the rule asks the model only for the sense of the slide. It catches such an end late (after
-a millimetre each way), so it stops a drift rather than undoing it.
+the rule judges an end that moves, never one that stays put, so a needle held back is not
+judged by it. It catches such an end late (after a millimetre each way), so it stops a
+drift rather than undoing it.
 
-Only a slide toward the end counts for an end that stays put. A needle the model pushes away from an end
-that stays put is as likely held back (in servo scene C seed 3 the tip pressed
+For an end that stays put only a slide toward it counts. A needle the model pushes away
+from an end that stays put is as likely held back (in servo scene C seed 3 the tip pressed
 into the tissue and the needle stood still for 15 s while the model, which does
 not know the tissue's resistance, slid it on; the tail, the needle's own, stayed
 put), and the end of a needle coming out from under a film is found by the view
