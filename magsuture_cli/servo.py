@@ -59,8 +59,8 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
               help="A view shorter than the needle with an end within this of where the dipole model puts that end is placed from it (a tail seen while the tip fades under blood), mm (0: never).")
 @click.option("--stuck-ends/--no-stuck-ends", default=True,
               help="A view placed from an end that stays put while the dipole model slides the needle 1 mm toward it (within 2 s) is placed from the prediction instead: that end is the edge of a film over the needle.")
-@click.option("--wrong-way-ends/--no-wrong-way-ends", default=False, show_default=True,
-              help="With --stuck-ends: a view placed from an end that goes the other way than the dipole model slides the needle (1 mm or more, within 2 s) is placed from the prediction instead (an experiment under heavy blood, off by default).")
+@click.option("--wrong-way-ends/--no-wrong-way-ends", default=True, show_default=True,
+              help="With --stuck-ends: a view placed from an end that goes the other way than the dipole model slides the needle (1 mm or more, within 2 s) is placed from the prediction instead (under heavy blood a view's tail may run on along something in line with the needle).")
 @click.option("--record-video", type=click.Path(dir_okay=False), default=None,
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=int, default=1, show_default=True, help="With --record-video: keep one frame in this many.")

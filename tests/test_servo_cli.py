@@ -96,10 +96,10 @@ def test_servo_logs_the_friction_feedforward_and_the_stillness_limits(tmp_path, 
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal", "--seconds", "1",
                           "--no-stuck-ends"]) == 0
     assert json.loads(read_servo_log(log).attrs["gains"])["safety"]["stuck_end_window_s"] is None
-    assert gains["safety"]["stuck_end_wrong_way"] is False
+    assert gains["safety"]["stuck_end_wrong_way"] is True
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal", "--seconds", "1",
-                          "--wrong-way-ends"]) == 0
-    assert json.loads(read_servo_log(log).attrs["gains"])["safety"]["stuck_end_wrong_way"] is True
+                          "--no-wrong-way-ends"]) == 0
+    assert json.loads(read_servo_log(log).attrs["gains"])["safety"]["stuck_end_wrong_way"] is False
 
 
 def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):

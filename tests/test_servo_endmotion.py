@@ -69,7 +69,7 @@ def test_an_end_that_goes_the_other_way_than_the_model_slides_the_needle_is_not_
     flagged = [(t, judged) for t, m, judged, _ in ticks if judged is not m]
     assert flagged and 0.95 <= flagged[0][0] <= 1.1  # once both the slide and the end's run reach 1 mm
     assert all(j.basis == "guess" and "the other way" in j.reason for _, j in flagged)
-    # Off (the default), the same views are kept as they are.
+    # Off (the plain check; the loop turns it on), the same views are kept as they are.
     ticks = _feed(_check(), 2.0, speed, lambda t: -20.0 - speed * t)
     assert all(judged is m for _, m, judged, _ in ticks)
 

@@ -716,11 +716,11 @@ class _TailRunsBack(GroundTruthSensor):
         return Measurement(tail + half * u, m.theta, True, "centre placed from the tail", 0.0, np.array([tail, tail + 15.0 * u]), "tail")
 
 
-@pytest.mark.parametrize("wrong_way", [True, False], ids=["--wrong-way-ends", "default"])
-def test_a_tail_that_runs_back_while_the_model_slides_the_needle_on_is_judged_with_the_option(tmp_path, wrong_way):
+@pytest.mark.parametrize("wrong_way", [True, False], ids=["default", "--no-wrong-way-ends"])
+def test_a_tail_that_runs_back_while_the_model_slides_the_needle_on_is_judged(tmp_path, wrong_way):
     # The estimate follows the tail back and the controller drives the needle on after it, so the tail's
     # run in the dish is slow; once it went 1 mm back while the model slid the needle 1 mm on, the
-    # option takes the views for partial ones (the drift stops; what had drifted stays until a view corrects it).
+    # rule takes the views for partial ones (the drift stops; what had drifted stays until a view corrects it).
     result, log, _, _ = _run(tmp_path, sensor=_TailRunsBack(), loop=LoopConfig(max_seconds=2.4),
                              safety=SafetyConfig(stuck_end_wrong_way=wrong_way))
     held = [(t, r) for t, c, r in zip(log.events["t_s"], log.events["code"], log.event_reasons) if c == Status.END_HELD]

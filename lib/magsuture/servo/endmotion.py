@@ -24,7 +24,7 @@ view's, the place along the axis the model's (the loop carries it for at most
 judged so from then on; one placed from an end elsewhere (the needle's own end,
 come out again) places the needle as before.
 
-With ``wrong_way`` (``--wrong-way-ends``, off by default) an end that goes the other way
+With ``wrong_way`` (``msx servo --wrong-way-ends``, the loop's default) an end that goes the other way
 than the model slides the needle, by ``min_predicted_mm`` and half the slide or more over a
 stretch of the window, is no end of this needle either: under heavy blood the view's tail
 may run on along something in line beyond it (held-out servo scene D seed 6 at 20-22 s:
@@ -86,7 +86,7 @@ class StuckEndCheck:
         Views placed from an end within this of a found edge (along the axis) stay partial.
     wrong_way : bool
         Also take a view for a partial one when its end goes the other way than the model
-        slides the needle.
+        slides the needle (off here; the loop's SafetyConfig turns it on).
     """
 
     def __init__(self, window_s: float, min_predicted_mm: float, max_fraction: float, hold_mm: float, *, wrong_way: bool = False) -> None:

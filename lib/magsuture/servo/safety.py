@@ -209,7 +209,8 @@ class SafetyConfig:
     stuck_end_min_predicted_mm, stuck_end_max_fraction, stuck_end_hold_mm : float
     stuck_end_wrong_way : bool
         With the check, also take a view whose end goes the other way than the model slides
-        the needle for a partial one (off by default; ``--wrong-way-ends``).
+        the needle for a partial one (``--wrong-way-ends``, the default; ``--no-wrong-way-ends``
+        judges only an end that stays put).
     """
 
     stale_timeout_s: float = 2.0
@@ -246,7 +247,7 @@ class SafetyConfig:
     stuck_end_min_predicted_mm: float = 1.0
     stuck_end_max_fraction: float = 0.3
     stuck_end_hold_mm: float = 0.5
-    stuck_end_wrong_way: bool = False
+    stuck_end_wrong_way: bool = True
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
