@@ -51,7 +51,7 @@ def dataset(recipe: str, out: str, jobs: int) -> None:
     from magsuture.formats.recipe import read_recipe
     from magsuture.sim.video import simulate_dataset
 
-    from magsuture_cli._common import progress_bar, read_options_yaml
+    from magsuture_cli._common import progress_bar
 
     r = read_recipe(recipe)
     with progress_bar(f"simulate {r.name}", None) as advance:
