@@ -67,7 +67,7 @@ class Status(IntEnum):
     """Tick statuses (``/log/status``) and event codes (``/events/code``)."""
 
     OK = 0
-    SATURATED = 1
+    SATURATED = 1  # any controller limit (ControlOutput.saturated), not only a coil at I_max
     COASTING = 2
     REJECTED_JUMP = 3
     FLIPPED = 4
