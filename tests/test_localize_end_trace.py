@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, angle_difference, needle_endpoints
+from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
 from magsuture.localize.end_trace import trace_end, trace_ends
 
 DISH = DishCalibration((640.0, 512.0), 500.0)  # 11.8 px/mm, the simulator's camera
@@ -184,36 +184,6 @@ def test_a_thread_is_cut_from_the_tail_and_the_needle_is_left_alone():
     assert none <= 0.2
     _, at_tip = cut_thread_tail(img, np.stack([on_thread, tip]), 1, PPM, W)
     assert at_tip == 0.0
-
-
-@pytest.mark.parametrize("bend_deg", [2.0, 4.0, -3.0])
-def test_a_thread_curving_off_the_line_is_cut_where_it_leaves_the_tail(bend_deg):
-    # A walk follows the thread as it curves off the needle's line; along the line its far end
-    # then samples half thread, half background (the steel's grey) and, further on, the background.
-    # Servo scene C seed 13 at 56-58 s: 8 mm of such thread were kept as needle.
-    from magsuture.localize.end_trace import cut_thread_tail
-
-    theta = math.radians(20.0)
-    # A light background, as the sim's: the mix of dark thread and background looks like the steel.
-    img, tip, tail = scene([0.0, 1.0], theta, background=(220, 220, 220))
-    d = (tip - tail) / np.linalg.norm(tip - tail)
-    n = np.array([-d[1], d[0]])
-    bent = math.cos(math.radians(bend_deg)) * d + math.sin(math.radians(bend_deg)) * n
-    bar(img, tail - 9.0 * PPM * bent, tail, 0.45 * W, (30, 30, 30))
-    img = cv2.GaussianBlur(img, (0, 0), 0.8)
-    out, cut = cut_thread_tail(img, np.stack([tail - 8.0 * PPM * d, tip]), 0, PPM, W)
-    assert abs(along_mm(out[0], tail, d)) <= 0.3
-    np.testing.assert_array_equal(out[1], tip)
-
-
-def test_a_spot_of_light_on_the_needle_is_not_where_the_tail_is_cut():
-    from magsuture.localize.end_trace import cut_thread_tail
-
-    theta = math.radians(-40.0)
-    img, tip, tail = scene([0.0, 0.0], theta, thread_mm=6.0, thread_width_mm=0.45 * W, spot_at_mm=4.0)
-    d = (tip - tail) / np.linalg.norm(tip - tail)
-    out, _ = cut_thread_tail(img, np.stack([tail - 3.0 * PPM * d, tip]), 0, PPM, W)
-    assert abs(along_mm(out[0], tail, d)) <= 0.3
 
 
 @settings(max_examples=20, deadline=None)
@@ -404,65 +374,3 @@ def test_a_highlight_at_the_tail_is_not_cut_as_thread():
     dark = cv2.GaussianBlur(dark, (0, 0), 0.8)
     _, cut_dark = cut_thread_tail(dark, np.stack([tail, tip]), 0, PPM, W)
     assert cut_dark == pytest.approx(1.5, abs=0.4)
-
-
-@pytest.mark.parametrize("theta_deg", [3.0, -70.0, 145.0])
-def test_a_short_turned_piece_of_mask_finds_the_tail_before_a_straight_thread(theta_deg):
-    # The sim's running suture (C, seed 13): the network marks only 7 mm of needle by the tissue,
-    # on a line 1.5 deg off, and the thread the needle drew straight leaves the tail in line. The
-    # walk along the mask's line ran beside the axis and stopped mid-needle, or went on along the
-    # thread; refitted on the bar, it reaches the tail, and the thread it walks on is cut.
-    from magsuture.frames import direction_bits
-    from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
-
-    geo = NetGeometry.around(DISH, 256)
-    center, theta = np.array([1.0, -2.0]), math.radians(theta_deg)
-    img, tip, tail = scene(center, theta, thread_mm=8.0, thread_width_mm=0.45 * W)
-    h = np.array([math.cos(theta), math.sin(theta)])
-    # 7 mm of mask from 4 mm before the centre, on a line turned by 1.5 deg.
-    turned = np.array([math.cos(theta + math.radians(1.5)), math.sin(theta + math.radians(1.5))])
-    a, b = geo.mm_to_net(center + 4.0 * h), geo.mm_to_net(center + 4.0 * h + 7.0 * turned)
-    u = (b - a) / np.linalg.norm(b - a)
-    n = np.array([-u[1], u[0]]) * geo.length_mm_to_net_px(W) / 2
-    mask = np.zeros((256, 256), np.float32)
-    cv2.fillPoly(mask, [np.round(np.array([a + n, b + n, b - n, a - n]) * 256).astype(np.int32)], 1.0, shift=8)
-    up, left = direction_bits(theta)
-    bits = np.array([float(up), float(left), 1.0, 1.0])
-    tail_net = geo.mm_to_net(needle_endpoints(center, theta, L)[1])
-    d = (tip - tail) / np.linalg.norm(tip - tail)
-
-    def tail_off_mm(cfg):
-        est = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(0), frame_bgr=img, expected_tail=tail_net).estimate
-        ends = np.asarray(est.seen_ends_px, float)
-        return min(along_mm(e, tail, d) for e in ends), est
-
-    off, est = tail_off_mm(LocalizerConfig(input_size=256))
-    assert abs(off) <= 0.3
-    assert abs(angle_difference(est.theta, theta)) < math.radians(0.3)
-    unrefined, _ = tail_off_mm(LocalizerConfig(input_size=256, end_trace_refine_axis=False))
-    assert abs(unrefined) > 1.0
-
-
-def test_where_the_needle_starts_is_the_best_single_step():
-    from magsuture.localize.end_trace import needle_start
-
-    x = np.array([False] * 30 + [True] * 25 + [False] * 12 + [True] * 60)  # a streak crosses the needle
-    assert needle_start(x) == 30
-    x = np.array([True] * 4 + [False] * 40 + [True] * 70)  # the thread's far end looks like the needle
-    assert needle_start(x) == 44
-    assert needle_start(np.ones(50, bool)) == 0  # no thread: nothing to cut
-    assert needle_start(np.array([False] * 3 + [True] * 50), min_gain=5) == 0  # too little to cut
-
-
-@settings(max_examples=50, deadline=None)
-@given(start=st.integers(0, 80), length=st.integers(40, 200), flips=st.integers(0, 1000))
-def test_the_single_step_is_found_through_scattered_wrong_samples(start, length, flips):
-    from magsuture.localize.end_trace import needle_start
-
-    rng = np.random.default_rng(flips)
-    truth = np.arange(start + length) >= start
-    noisy = truth ^ (rng.random(len(truth)) < 0.1)
-    j = needle_start(noisy)
-    # Each wrong sample moves the optimum by at most what it gains: within the disagreements near the step.
-    window = slice(max(0, min(j, start)), max(j, start))
-    assert abs(j - start) <= 2 * int(np.sum(noisy[window] != truth[window])) + 1

@@ -114,16 +114,9 @@ class LocalizerConfig:
         Before the end check, follow the needle's bar in the frame along the fitted
         line beyond each visible end (:mod:`magsuture.localize.end_trace`; not in
         the paper): the mask often stops short of an end the frame shows.
-    end_trace_refine_axis : bool
-        With an expectation (a closed loop's prior), before the trace, refit the mask's
-        line on the needle's bar in the frame (:func:`~magsuture.localize.axis_refine.refine_axis`):
-        over a short piece of mask the line's heading is off by 1-3 degrees, and the walks
-        run beside the axis. Not without one: a refitted line also walks on along a thread
-        in line with the tail, which only the thread cut (needing the expectation's tail)
-        takes off again; offline it is not measured.
     end_trace_thread_cut : bool
         With an expectation (a closed loop's prior, which says which end is the tail),
-        before the trace and again after it, move the tail end in to where its axis looks like the
+        before the trace, move the mask's tail end in to where its axis looks like the
         needle's middle (:func:`~magsuture.localize.end_trace.cut_thread_tail`): the mask
         often goes on along the suture thread that leaves the tail in line. Not without
         one: offline, with the tail taken from the direction bits, it measured worse on
@@ -203,7 +196,6 @@ class LocalizerConfig:
     end_check_saturation: float = 0.3
     end_check_max_shortfall_mm: float = 8.0
     end_trace: bool = True
-    end_trace_refine_axis: bool = True
     end_trace_thread_cut: bool = True
     end_trace_min_contrast: float = 0.5
     end_trace_max_mismatch: float = 0.5

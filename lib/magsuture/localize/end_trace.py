@@ -13,11 +13,7 @@ that hides the rest, the needle fading under blood), the walk stops.
 What is not the needle is told apart by its colour: the thread that leaves the
 tail is dark, the needle's axis is its bright specular line; a tissue plate or
 the background beside the needle looks like the background. Short gaps (an LED
-spot, a bubble) are walked over. A thread drawn straight behind a needle that
-slid along its axis can still pass for it over its first millimetres; with a
-closed loop's expectation (which says which end is the tail) the piece is cut
-off again where the needle's width, or under blood its look, ends
-(:func:`cut_thread_tail`). The traced needle is never longer than the
+spot, a bubble) are walked over. The traced needle is never longer than the
 needle: when both walks together would make it longer, the end whose walk
 matched the needle's colour less well gives way.
 
@@ -33,7 +29,7 @@ import numpy as np
 
 from magsuture.localize.sampling import sample_colours
 
-__all__ = ["TracedEnd", "trace_end", "trace_ends", "trace_taper", "extend_tip", "own_look_start", "needle_start", "cut_thread_tail"]
+__all__ = ["TracedEnd", "trace_end", "trace_ends", "trace_taper", "extend_tip", "own_look_start", "cut_thread_tail"]
 
 # The needle's own look is taken 1.5-5 mm inside the end, as in the end check.
 _INSIDE_MM = (-5.0, -1.5)
@@ -402,47 +398,6 @@ def own_look_start(axis: np.ndarray, sides: np.ndarray, step_mm: float, *, min_c
     return int(steady[0]) if len(steady) else None
 
 
-# The tail is cut only where that gains this much over not cutting (in samples' worth of millimetres).
-_CUT_MIN_GAIN_MM = 0.5
-# What is cut is judged on its last this long before the needle.
-_PIECE_JUDGED_MM = 1.0
-# The needle's width tells it from a thread only where, over the middle half of the view, this share of
-# the samples that look like the needle is needle-wide (under blood only its crest may show, a thin line).
-_WIDTH_USABLE_FRACTION = 0.7
-# Something lies on the line where the axis or the needle's edge differs from the background by this
-# share of the needle's own contrast.
-_PRESENT_FRACTION = 0.35
-# A cut leaves at least this much of the view.
-_MIN_LEFT_MM = 3.0
-
-
-def needle_start(is_needle: np.ndarray, min_gain: int = 1) -> int:
-    """Where the needle begins along samples running from the tail end in: a one-step fit.
-
-    The index ``j`` that best splits the samples into not-needle before it and needle from it
-    on (the most samples agreeing with the split; the smallest such ``j``). One step, not a walk:
-    an LED spot or a streak crossing the needle breaks its look for a millimetre, and a thread's
-    far end, where it curves off the line, may look like the needle for a few tenths; a walk from
-    either end stopped at the one or started at the other.
-
-    Parameters
-    ----------
-    is_needle : numpy.ndarray of bool, shape (N,)
-    min_gain : int
-        The split must agree with this many more samples than no split (``j = 0``).
-
-    Returns
-    -------
-    int
-        ``j``, 0 when no split gains ``min_gain``.
-    """
-    x = np.asarray(is_needle, dtype=bool)
-    # agreement(j) = #not-needle in [0, j) + #needle in [j, N) = agreement(0) + sum_{i<j} (1 - 2 x_i)
-    gain = np.concatenate([[0], np.cumsum(1 - 2 * x.astype(int))])
-    j = int(np.argmax(gain))
-    return j if gain[j] >= max(int(min_gain), 1) else 0
-
-
 def cut_thread_tail(
     image: np.ndarray,
     ends_px: np.ndarray,
@@ -452,31 +407,19 @@ def cut_thread_tail(
     *,
     step_mm: float = 0.1,
 ) -> tuple[np.ndarray, float]:
-    """Move the tail end in to where the needle begins, cutting off the thread in line with it.
+    """Move the tail end in to where the axis looks like the needle's middle.
 
-    The suture thread leaves the needle's tail in line with it, and a mask (or a walk
-    along the line, or a bar test, which asks only that a line differ from the
-    background) often goes on along it: the view is then longer at the tail by a piece
-    of thread. Along the view, from the tail end in, each sample is taken for the
-    needle or not, and the needle begins where one step best splits them
-    (:func:`needle_start`: an LED spot or a streak crossing the needle, or a thread's
-    far end that looks like the steel where it curves off the line, do not end the
-    needle or start it). What the samples are judged by:
-
-    - Where the needle shows its width (in the middle half of the view, most samples
-      that look like the needle's middle are needle-wide), the width alone: a thread
-      is 0.2-0.45 mm wide against the needle's 0.72 mm and shows the background at the
-      needle's edge, while the needle's own body, lit, in a highlight or darkened by a
-      film of blood, is needle-wide.
-    - Where only its crest shows (under blood), the colour: the thread's is not the
-      needle's, whose axis is its specular line; and the piece cut must not look like
-      the needle's middle, nor be lighter than its axis (a highlight on it), nor as
-      wide as the needle.
-
-    The tip end is left alone: no thread leaves it, and its bevel looks unlike the
-    middle. Nothing is cut where the needle is faint (its contrast to the background
-    below :data:`THREAD_CUT_MIN_CONTRAST`), nor less than 0.5 mm, nor so much that less
-    than 3 mm of the view is left.
+    The suture thread leaves the needle's tail in line with it, and a mask (or a bar
+    test, which asks only that a line differ from the background) often goes on along
+    it: the view is then longer at the tail by a piece of thread. The thread's colour
+    is not the needle's, whose axis is its specular line. The tip end is left alone:
+    no thread leaves it, and its bevel looks unlike the middle. Nothing is cut where the
+    needle is faint (its contrast to the background below
+    :data:`THREAD_CUT_MIN_CONTRAST`), nor a piece whose median colour lies within half
+    that contrast of the needle's own, nor one lighter than the needle's axis (the
+    axis is the needle's specular line: a lighter piece is a highlight on it; dyed
+    threads are darker), nor one as wide as the needle (its own body, lit or filmed
+    differently there: under blood the needle's look changes along it).
 
     Parameters
     ----------
@@ -505,47 +448,24 @@ def cut_thread_tail(
     u = (tip - tail) / length_px
     n = np.array([-u[1], u[0]])
     t = np.arange(0.0, length_px / k + 1e-9, float(step_mm))
-    across = np.array((0.0,) + _PIECE_EDGE_WIDTHS + OWN_LOOK_SIDES_WIDTHS) * float(needle_width_mm) * k
+    across = np.array((0.0,) + OWN_LOOK_SIDES_WIDTHS) * float(needle_width_mm) * k
     pts = tail + (t[:, None, None] * k) * u + across[None, :, None] * n
     col = sample_colours(image, pts).astype(np.float32).reshape(len(t), len(across), -1)
-    axis, edges, sides = col[:, 0], col[:, 1:3], col[:, 3:]
-    if len(axis) < 8:
+    axis, sides = col[:, 0], col[:, 1:]
+    j = own_look_start(axis, sides, float(step_mm), min_contrast=THREAD_CUT_MIN_CONTRAST)
+    if not j:
         return ends, 0.0
+    # The piece cut must look unlike the needle as a whole, not only sample by sample.
     own, contrast = _own_look(axis, sides)
-    if contrast < THREAD_CUT_MIN_CONTRAST:
+    piece = np.median(axis[:j], axis=0)
+    if float(np.linalg.norm(piece - own)) <= 0.5 * contrast:
         return ends, 0.0
-    like = np.linalg.norm(axis - own, axis=1) <= 0.5 * contrast
-    background = sides.mean(axis=1)
-    core_off = np.linalg.norm(axis - background, axis=1)
-    edge_off = np.linalg.norm(edges - background[:, None], axis=2).min(axis=1)
-    wide = edge_off > _NARROW_EDGE_FRACTION * core_off  # a thread shows the background at the needle's edge
-    middle = slice(len(t) // 4, len(t) - len(t) // 4)
-    width_usable = bool(like[middle].any()) and float(wide[middle][like[middle]].mean()) >= _WIDTH_USABLE_FRACTION
-    if width_usable:
-        # Where the width tells, it decides: anything needle-wide on the line is the needle (lit,
-        # in a highlight, or dark under a film of blood), a narrower line or the bare background not.
-        present = np.maximum(core_off, edge_off) >= _PRESENT_FRACTION * contrast
-        is_needle = present & wide
-    else:
-        is_needle = like
-    j = needle_start(is_needle, min_gain=int(round(_CUT_MIN_GAIN_MM / float(step_mm))))
-    if not j or float(t[-1] - t[min(j, len(t) - 1)]) < _MIN_LEFT_MM:
+    if float(piece.mean()) >= float(own.mean()):
+        # Lighter than the needle's specular axis: a highlight on the needle (or an undyed thread,
+        # which looks like the steel and is not told apart here).
         return ends, 0.0
-    # The piece cut is judged on its part next to the needle (further out a walk may have gone on
-    # across an LED spot, or past where the thread curves off the line and the axis samples the
-    # background beside it: then nothing of the needle is there, and it is cut).
-    near = slice(max(0, j - int(round(_PIECE_JUDGED_MM / float(step_mm)))), j)
-    piece = np.median(axis[near], axis=0)
-    beside = np.median(background[near], axis=0)
-    if not width_usable and float(np.linalg.norm(piece - beside)) > 0.5 * contrast:
-        if float(np.linalg.norm(piece - own)) <= 0.5 * contrast:
-            return ends, 0.0  # it looks like the needle's middle
-        if float(piece.mean()) >= float(own.mean()):
-            # Lighter than the needle's specular axis: a highlight on the needle (or an undyed
-            # thread, which looks like the steel and is not told apart here).
-            return ends, 0.0
-        if not _narrower_than_the_needle(image, tail, u, n, t[near], k, float(needle_width_mm)):
-            return ends, 0.0  # needle-wide: the needle's own body, lit or filmed differently there
+    if not _narrower_than_the_needle(image, tail, u, n, t[:j], k, float(needle_width_mm)):
+        return ends, 0.0  # needle-wide: the needle's own body, lit or filmed differently there
     ends[tail_index] = tail + float(t[j]) * k * u
     return ends, float(t[j])
 

@@ -25,7 +25,6 @@ import numpy as np
 
 from magsuture.errors import InputError
 from magsuture.frames import DishCalibration, heading_from_points_mm
-from magsuture.localize.axis_refine import refine_axis
 from magsuture.localize.bar_search import search_bar
 from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
@@ -332,15 +331,7 @@ def analyse_mask(
 
     ends_net = np.stack([end_lo, end_hi])
     ends_px = geometry.net_to_frame(ends_net)
-    if config.end_trace and config.end_trace_refine_axis and frame_bgr is not None and expected_tail is not None:
-        # The mask's line is fitted in network pixels; over a short piece its heading is off by a
-        # degree or two, and the walks below would run beside the needle's axis. With an
-        # expectation only (a closed loop, where it was measured; a refitted line also walks on
-        # along a thread in line, which the cut below, needing the expectation's tail, removes).
-        ends_px, _ = refine_axis(frame_bgr, ends_px, geometry.dish.px_per_mm, config.needle_diameter_mm)
-    cut_thread = config.end_trace and config.end_trace_thread_cut and frame_bgr is not None and expected_tail is not None
-    tail_i = 0
-    if cut_thread:
+    if config.end_trace and config.end_trace_thread_cut and frame_bgr is not None and expected_tail is not None:
         # A mask that goes on along the thread leaving the tail ends on it. Only where an
         # expectation (a closed loop's prior) says which end is the tail: the direction bits
         # name the wrong one in 5-15% of frames, and there the cut takes the bevel.
@@ -358,10 +349,6 @@ def analyse_mask(
             max_mismatch=config.end_trace_max_mismatch,
             max_gap_mm=config.end_trace_max_gap_mm,
         )
-        if cut_thread:
-            # The walk goes on along the thread too where it leaves the tail in line (the needle
-            # slid along its axis and drew it straight): cut what the walk added there.
-            ends_px, _ = cut_thread_tail(frame_bgr, ends_px, tail_i, geometry.dish.px_per_mm, config.needle_diameter_mm)
         # The tip's bevel narrows out of the profile the walk follows: go on along its axis at
         # the tip, the end away from the expected tail where there is an expectation, else the
         # end the direction bits call the tip (correct_pose decides the same way below). The bits
