@@ -61,6 +61,12 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
               help="A view placed from an end that stays put while the dipole model slides the needle 1 mm toward it (within 2 s) is placed from the prediction instead: that end is the edge of a film over the needle.")
 @click.option("--wrong-way-ends/--no-wrong-way-ends", default=True, show_default=True,
               help="With --stuck-ends: a view placed from an end that goes the other way than the dipole model slides the needle (1 mm or more, within 2 s) is placed from the prediction instead (under heavy blood a view's tail may run on along something in line with the needle).")
+@click.option("--recover", "recover_attempts", type=click.IntRange(min=0), default=3, show_default=True,
+              help="Instead of stopping for a lost localization (stale, or a pose that does not move with the currents), hold this many times a run: coils zeroed, the path's clock stopped, the needle acquired again near where it was lost, then the path goes on (0: stop at once).")
+@click.option("--recover-timeout", "recover_timeout_s", type=click.FloatRange(min=0, min_open=True), default=5.0, show_default=True,
+              help="How long a hold looks for the needle before it is the stop it stood in for, s.")
+@click.option("--recover-radius", "recover_radius_mm", type=click.FloatRange(min=0, min_open=True), default=8.0, show_default=True,
+              help="How far from where the loop lost it a hold looks for the needle, mm.")
 @click.option("--record-video", type=click.Path(dir_okay=False), default=None,
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=int, default=1, show_default=True, help="With --record-video: keep one frame in this many.")
@@ -69,14 +75,18 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
             realtime, seed, plant_preset, plant_config, noise_mm, noise_deg, latency_ms, dropout, gain_per_s,
             integral_gain_per_s2, friction_compensation, feedback_limit_mm_s, tip_speed_limit_mm_s, reverse, stale_timeout_s,
             max_coast_mm, max_carry_mm, acquire_frames, acquire_timeout_s, acquire_radius_mm, search_radius_mm, polarity_check, tissue_occludes,
-            end_match_mm, stuck_ends, wrong_way_ends, record_video, record_every, start_prior) -> None:
+            end_match_mm, stuck_ends, wrong_way_ends, recover_attempts, recover_timeout_s, recover_radius_mm, record_video, record_every,
+            start_prior) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     The coils stay off until the needle is found, steady, at the path's start
     pose (the acquisition); the path's clock starts then. Every stop (end of
     path, Ctrl-C, no needle at the start, stale localization, a pose outside the
     workspace, a driver fault) zeroes the coils and is recorded in the log's
-    /events; the zeroing command is the log's last row. Exits 1 on a safety stop.
+    /events; the zeroing command is the log's last row. A lost localization
+    first holds (--recover times a run): coils zeroed, the path's clock stopped,
+    the needle found again near where it was lost, then the path goes on.
+    Exits 1 on a safety stop.
     """
     import signal
 
@@ -153,7 +163,9 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
                                                search_radius_mm=search_radius_mm if search_radius_mm > 0 else None,
                                                end_match_mm=end_match_mm if end_match_mm > 0 else None,
                                                stuck_end_window_s=SafetyConfig.stuck_end_window_s if stuck_ends else None,
-                                               stuck_end_wrong_way=wrong_way_ends),
+                                               stuck_end_wrong_way=wrong_way_ends,
+                                               recover_attempts=recover_attempts if acquire_frames else 0,
+                                               recover_timeout_s=recover_timeout_s, recover_radius_mm=recover_radius_mm),
                            polarity=PolarityConfig(enabled=polarity_check, start_prior=start_prior),
                            loop=LoopConfig(rate_hz=rate_hz, realtime=realtime or source != "sim", max_seconds=max_seconds),
                            attrs=attrs, progress=progress,
@@ -165,7 +177,9 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     click.echo(
         f"servo: {result.code.name.lower()} after {result.ticks} ticks ({result.t_s:.1f} s): tip RMS "
         f"{result.tip_rms_true_mm:.3f} mm true, {result.tip_rms_measured_mm:.3f} mm measured; "
-        f"{result.deadline_misses} deadline misses; coils {'zeroed' if result.zeroed else 'NOT confirmed zero'}"
+        f"{result.deadline_misses} deadline misses; "
+        + (f"{result.holds} hold{'s' if result.holds != 1 else ''} ({result.held_s:.1f} s); " if result.holds else "")
+        + f"coils {'zeroed' if result.zeroed else 'NOT confirmed zero'}"
     )
     click.echo(f"wrote {log_file}", err=True)
     if record_video is not None and cam.frames_written:

@@ -55,7 +55,9 @@ for row in csv.DictReader(open(sys.argv[1])):
         continue
     rms = float(row["tip_rms_mm"] or "nan")
     what = f"tip RMS {rms:.2f} mm, max {float(row['tip_max_mm']):.2f} mm" if math.isfinite(rms) else "no tracking"
-    print(f"   {row['name']:<18} {float(row['duration_s']):6.1f} s of the path, {what}; ended: {row['stop'].replace('_', ' ')}")
+    holds = int(float(row["n_holds"] or 0))
+    held = f"; {holds} hold{'s' if holds > 1 else ''} ({float(row['held_s']):.1f} s, coils off, the needle found again)" if holds else ""
+    print(f"   {row['name']:<18} {float(row['duration_s']):6.1f} s of the path, {what}{held}; ended: {row['stop'].replace('_', ' ')}")
 PYTHON
 fi
 

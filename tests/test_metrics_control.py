@@ -25,11 +25,11 @@ NAN2 = np.full(2, np.nan)
 
 
 def write_run(path, *, n=100, dt=0.05, offset=lambda t: np.array([3.0, 0.0]), rig=False, environment="A", currents=None,
-              loop_ms=None, missed=(), rig_yaml=None, stages=("localize", "control", "total"), events=0, status=lambda k: 0):
+              loop_ms=None, missed=(), rig_yaml=None, stages=("localize", "control", "total"), events=0, status=lambda k: 0, event_code=1):
     attrs = {"environment": environment, "rig": "default", "rate_hz": 1 / dt}
     if rig_yaml is not None:
         attrs["rig_yaml"] = rig_yaml
-    names = {0: "ok", 5: "acquiring", 100: "end_of_path", 113: "acquisition_failed"}
+    names = {0: "ok", 5: "acquiring", 6: "holding", 59: "hold_started", 100: "end_of_path", 113: "acquisition_failed"}
     with ServoLogWriter(path, stage_names=list(stages), status_names=names, attrs=attrs) as w:
         for k in range(n):
             t = k * dt
@@ -41,7 +41,7 @@ def write_run(path, *, n=100, dt=0.05, offset=lambda t: np.array([3.0, 0.0]), ri
                    center_measured_mm=NAN2, theta_measured=0.0, theta_true=0.0, currents_cmd_A=cur, currents_read_A=np.full(4, np.nan),
                    status=status(k), deadline_missed=k in missed, stage_ms=[total / 2, total / 2, total][: len(stages)])
         for e in range(events):
-            w.event(t_s=1.0, tick=e, code=1, reason="stop")
+            w.event(t_s=1.0, tick=e, code=event_code, reason="stop")
     return read_servo_log(path)
 
 
@@ -137,3 +137,15 @@ def test_the_acquisitions_rows_are_not_tracking_and_a_run_that_never_started_has
     never = write_run(tmp_path / "b.servo.h5", n=20, status=lambda k: 113 if k == 19 else 5)
     m = summarize_control([servo_series(never, name="b")])
     assert m["n_ticks"] == 0 and math.isnan(m["tip_rms_mm"]) and m["stop"] == "acquisition_failed"
+
+
+def test_a_holds_rows_are_not_tracking_and_its_time_is_counted_apart(tmp_path):
+    # 20 rows of a hold (coils off, the reference standing, a large error) in the middle of the path.
+    run = write_run(tmp_path / "h.servo.h5", offset=lambda t: np.array([8.0, 0.0]) if 2.0 <= t < 3.0 else np.array([3.0, 0.0]),
+                    status=lambda k: 6 if 40 <= k < 60 else (100 if k == 99 else 0), events=1, event_code=59)
+    series = servo_series(run, name="h")
+    assert series.n_holds == 1 and series.held_s == pytest.approx(20 * 0.05)
+    m = summarize_control([series])
+    assert m["n_ticks"] == 80 and m["tip_max_mm"] == pytest.approx(3.0)
+    assert m["n_holds"] == 1 and m["held_s"] == pytest.approx(1.0)
+    assert m["duration_s"] == pytest.approx(99 * 0.05 - 1.0)

@@ -64,3 +64,33 @@ def test_no_steady_needle_within_the_timeout_is_a_stop_that_says_what_was_seen()
     assert step.stop is not None and step.stop.code == Status.ACQUISITION_FAILED
     assert "not found at the path's start" in step.stop.reason and "31 frames" in step.stop.reason
     assert "9.0 mm / 0 deg from the start pose" in step.stop.reason
+
+
+def test_a_hold_looks_within_the_recover_limits_and_its_timeout_is_the_stop_it_stood_in_for():
+    from magsuture.servo.safety import Stop
+
+    lost = Stop(Status.STALE_LOCALIZATION, "no trusted localization for 2.1 s")
+    cfg = SafetyConfig(acquire_frames=3, recover_radius_mm=8.0, recover_max_deg=20.0, recover_timeout_s=0.5)
+    acq = StartAcquisition(cfg, START, 0.0, recovering=lost)
+    assert acq.expectation.radius_mm == 8.0 and acq.expectation.max_angle_deg == 20.0
+    assert "7.0 mm" not in acq.offer(_m(7.0), 0.0).note  # 7 mm off: still near enough for a hold (5 mm at the start)
+    assert acq.offer(_m(7.0), 1 / 30).note == "steady (2 of 3)"
+    step = acq.offer(_m(7.0), 2 / 30)
+    assert step.done and "acquired again" in step.note and "pose it was lost at" in step.note
+    late = StartAcquisition(cfg, START, 0.0, recovering=lost)
+    for k in range(30):
+        step = late.offer(missing("no mask pixel"), k / 30)
+        if step.stop is not None:
+            break
+    assert step.stop.code == Status.STALE_LOCALIZATION
+    assert step.stop.reason.startswith("no trusted localization for 2.1 s; held with the coils off, the needle was not found again")
+
+
+def test_a_hold_after_a_look_alike_does_not_take_it_again():
+    cfg = SafetyConfig(acquire_frames=2)
+    acq = StartAcquisition(cfg, START, 0.0, recovering=None, avoid_center_mm=START + np.array([0.5, 0.0]), avoid_mm=1.0)
+    for k in range(5):
+        step = acq.offer(_m(0.3), k / 30)
+        assert not step.done and "did not move with the currents" in step.note
+    acq.offer(_m(2.0), 5 / 30)
+    assert acq.offer(_m(2.0), 6 / 30).done

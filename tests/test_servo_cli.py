@@ -100,6 +100,11 @@ def test_servo_logs_the_friction_feedforward_and_the_stillness_limits(tmp_path, 
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal", "--seconds", "1",
                           "--no-wrong-way-ends"]) == 0
     assert json.loads(read_servo_log(log).attrs["gains"])["safety"]["stuck_end_wrong_way"] is False
+    assert json.loads(read_servo_log(log).attrs["gains"])["safety"]["recover_attempts"] == 3  # the default
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--plant", "ideal", "--seconds", "1",
+                          "--recover", "0", "--recover-timeout", "2", "--recover-radius", "6"]) == 0
+    safety = json.loads(read_servo_log(log).attrs["gains"])["safety"]
+    assert (safety["recover_attempts"], safety["recover_timeout_s"], safety["recover_radius_mm"]) == (0, 2.0, 6.0)
 
 
 def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):

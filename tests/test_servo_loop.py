@@ -817,3 +817,114 @@ def test_a_view_placed_from_an_edge_that_stays_put_is_carried_by_the_model(tmp_p
     assert result.code == Status.LOCALIZATION_UNRESPONSIVE
     err = np.linalg.norm(log.log["tip_measured_mm"] - log.log["tip_true_mm"], axis=1)[:-1]
     assert err.max() > 3.0
+
+
+class _BlindBetween(GroundTruthSensor):
+    """The true pose, but nothing in the given windows of loop time (blood over the needle)."""
+
+    def __init__(self, *windows):
+        super().__init__()
+        self.windows = windows
+
+    def measure(self, frame, t_s):
+        if any(a < t_s < b for a, b in self.windows):
+            return missing("blood over the needle")
+        return super().measure(frame, t_s)
+
+
+def _hold_rows(log):
+    return log.log["status"] == int(Status.HOLDING)
+
+
+def test_a_lost_localization_holds_with_the_coils_off_and_the_path_goes_on_once_the_needle_is_found_again(tmp_path):
+    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    result, log, driver, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 2.5)), safety=safety)
+    assert result.code == Status.END_OF_PATH and result.holds == 1
+    codes = log.events["code"].tolist()
+    assert int(Status.HOLD_STARTED) in codes and int(Status.NEEDLE_REACQUIRED) in codes
+    t_hold = log.events["t_s"][log.events["code"] == int(Status.HOLD_STARTED)][0]
+    t_found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]
+    assert 1.5 < t_hold <= 1.6  # the stale timeout, as without a hold
+    # Found again once acquire_frames steady views followed the blind stretch.
+    assert t_found == pytest.approx(2.5 + (safety.acquire_frames - 1) / 30, abs=1.5 / 30)
+    assert result.held_s == pytest.approx(t_found - t_hold, abs=1e-9)
+    held = _hold_rows(log)
+    assert held.sum() == pytest.approx((t_found - t_hold) * 30, abs=1)
+    # Coils off at once, the reference stands still and so does the needle (no field, no motion).
+    np.testing.assert_array_equal(log.log["currents_cmd_A"][held], 0.0)
+    ref = log.log["tip_ref_mm"][held]
+    np.testing.assert_allclose(ref, np.tile(ref[0], (len(ref), 1)))
+    true_tip = log.log["tip_true_mm"][held]
+    assert np.max(np.linalg.norm(true_tip[1:] - true_tip[1], axis=1)) < 1e-6
+    # The path takes its whole length after the hold: the run is longer by the time held.
+    summary = tracking_summary(log)
+    assert summary.holds == 1 and summary.held_s == pytest.approx(held.sum() / 30)
+    assert summary.ticks == np.count_nonzero((log.log["status"] < 100) & (log.log["status"] != int(Status.ACQUIRING)) & ~held)
+    assert result.tip_rms_true_mm < 0.1 and summary.rms_true_mm == pytest.approx(result.tip_rms_true_mm, rel=1e-6)
+
+
+def test_a_hold_that_does_not_find_the_needle_is_the_stop_it_stood_in_for(tmp_path):
+    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=3, recover_timeout_s=1.0)
+    result, log, driver, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 99.0)), safety=safety)
+    assert result.code == Status.STALE_LOCALIZATION and "not found again" in result.reason
+    assert result.holds == 1
+    t_hold = log.events["t_s"][log.events["code"] == int(Status.HOLD_STARTED)][0]
+    assert result.t_s - t_hold == pytest.approx(safety.recover_timeout_s, abs=2.5 / 30)  # counted from the hold's first look
+    _assert_zeroed_last(log, Status.STALE_LOCALIZATION)
+    np.testing.assert_array_equal(driver.applied_A, 0.0)
+
+
+def test_holds_are_counted_and_the_last_loss_stops(tmp_path):
+    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    result, log, driver, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 2.0), (3.5, 99.0)), safety=safety)
+    assert result.code == Status.STALE_LOCALIZATION and "not found again" not in result.reason
+    assert result.holds == 1 and (log.events["code"] == int(Status.HOLD_STARTED)).sum() == 1
+    _assert_zeroed_last(log, Status.STALE_LOCALIZATION)
+
+
+def test_without_holds_a_lost_localization_stops_as_before(tmp_path):
+    result, log, _, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 2.5)), safety=SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None))
+    assert result.code == Status.STALE_LOCALIZATION and result.holds == 0 and not _hold_rows(log).any()
+
+
+class _LockedOnAnEdge(GroundTruthSensor):
+    """The true pose, but from 1 s to 4 s the view stays where the needle was at 1 s (an edge it was seen by)."""
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        if t_s <= 1.0:
+            self.held = m
+        elif t_s < 4.0:
+            return self.held
+        return m
+
+
+def test_a_view_that_does_not_move_with_the_currents_holds_and_the_needle_is_found_where_it_slid(tmp_path):
+    safety = SafetyConfig(max_tracking_error_mm=40.0, recover_attempts=1)
+    result, log, driver, _ = _run(tmp_path, sensor=_LockedOnAnEdge(), safety=safety, plant=PlantConfig(),
+                                  controller=TipController(RIG, MSX_CONTROL))
+    hold = log.event_reasons[log.events["code"].tolist().index(int(Status.HOLD_STARTED))]
+    assert "does not move with the currents" in hold
+    assert result.code == Status.END_OF_PATH and result.holds == 1
+    # Re-acquired on the needle itself, wherever the currents had slid it while the view stood still.
+    found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]
+    row = int(np.flatnonzero(log.log["t_s"] >= found)[0])
+    np.testing.assert_allclose(log.log["tip_measured_mm"][row], log.log["tip_true_mm"][row], atol=1e-6)
+
+
+class _BlindThenSwapped(_BlindBetween):
+    """Blind from 1 s to 2.5 s, then naming the other end the tip in every frame."""
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        return m.reversed() if t_s >= 2.5 else m
+
+
+def test_a_needle_found_again_keeps_the_tip_the_track_had(tmp_path):
+    # The coils were off during the hold: the needle's tip is where it was, whatever the frames call it.
+    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    result, log, _, _ = _run(tmp_path, sensor=_BlindThenSwapped((1.0, 2.5)), safety=safety)
+    assert result.code == Status.END_OF_PATH and result.holds == 1 and result.tip_rms_true_mm < 0.1
+    found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]
+    row = int(np.flatnonzero(log.log["t_s"] >= found)[0])
+    np.testing.assert_allclose(log.log["tip_measured_mm"][row], log.log["tip_true_mm"][row], atol=1e-6)

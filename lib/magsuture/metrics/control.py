@@ -56,6 +56,8 @@ CONTROL_METRICS: tuple[str, ...] = (
     "loop_p95_ms",
     "loop_max_ms",
     "deadline_missed_fraction",
+    "n_holds",
+    "held_s",
     "n_events",
     "tip_source",
     "stop",
@@ -115,6 +117,10 @@ class ServoSeries:
         The rig's dish radius (for plots).
     stop : str
         How the run ended (the final row's status name, e.g. ``end_of_path``).
+    n_holds : int
+        Holds the run took instead of a stop for a lost localization (``msx servo --recover``).
+    held_s : float
+        Time spent in them (their rows are dropped from the series; ``duration_s`` leaves it out).
     """
 
     name: str
@@ -131,6 +137,8 @@ class ServoSeries:
     n_events: int
     dish_radius_mm: float = 42.5
     stop: str = ""
+    n_holds: int = 0
+    held_s: float = 0.0
 
 
 def _rig(attrs: dict) -> dict:
@@ -183,12 +191,15 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
     simulated = bool(np.isfinite(logd["tip_true_mm"]).all(1).any())
     status = logd.get("status")
     stop = ""
+    held_ticks = 0
     if status is not None and len(status):
         names = {int(k): v for k, v in status_names_of(servo).items()}
         stop = str(names.get(int(status[-1]), int(status[-1])))
         # The acquisition's rows come before the path (coils off, reference at the start): not tracking;
         # a run that never started its path has no tracking row at all (not even its zeroing row).
-        keep = status != int(Status.ACQUIRING)
+        # A hold's rows (coils off, the path's clock stopped, the needle looked for again) are no tracking either.
+        keep = (status != int(Status.ACQUIRING)) & (status != int(Status.HOLDING))
+        held_ticks = int(np.count_nonzero(status == int(Status.HOLDING)))
         if not keep[:-1].any():
             keep[:] = False
         if not keep.all():
@@ -218,6 +229,8 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         n_events=len(servo.events.get("t_s", [])),
         dish_radius_mm=float(_rig(servo.attrs).get("dish_diameter_mm", 85.0)) / 2.0,
         stop=stop,
+        n_holds=int(np.sum(np.asarray(servo.events.get("code", []), dtype=int) == int(Status.HOLD_STARTED))),
+        held_s=held_ticks / float(servo.attrs.get("rate_hz") or 30.0),
     )
 
 
@@ -276,7 +289,7 @@ def summarize_control(runs: Sequence[ServoSeries], config: ControlConfig = Contr
     return {
         "n_runs": len(runs),
         "n_ticks": n,
-        "duration_s": float(sum(r.t_s[-1] - r.t_s[0] for r in runs if len(r.t_s))),
+        "duration_s": float(sum(r.t_s[-1] - r.t_s[0] - r.held_s for r in runs if len(r.t_s))),
         "tracked_fraction": len(known) / n if n else math.nan,
         "tip_rms_mm": float(np.sqrt(np.mean(known**2))) if len(known) else math.nan,
         "tip_max_mm": float(known.max()) if len(known) else math.nan,
@@ -290,6 +303,8 @@ def summarize_control(runs: Sequence[ServoSeries], config: ControlConfig = Contr
         "loop_p95_ms": _percentile(loop, 95),
         "loop_max_ms": float(np.nanmax(loop)) if np.isfinite(loop).any() else math.nan,
         "deadline_missed_fraction": float(missed.mean()) if len(missed) else math.nan,
+        "n_holds": sum(r.n_holds for r in runs),
+        "held_s": float(sum(r.held_s for r in runs)),
         "n_events": sum(r.n_events for r in runs),
         "tip_source": "+".join(sources),
         "stop": "+".join(sorted({r.stop for r in runs if r.stop})),

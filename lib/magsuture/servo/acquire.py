@@ -12,6 +12,10 @@ when ``acquire_frames`` consecutive localizations lie near the start pose and
 agree with each other (the needle does not move while the coils are off). If
 none does within ``acquire_timeout_s``, the run stops before any current flows,
 and says what it saw last.
+
+A hold (``recover_attempts``: the localization lost while tracking, the coils
+zeroed) acquires the needle again the same way, near where the loop last put it
+and within the ``recover_*`` limits; what it fails with is the stop it stood in for.
 """
 
 from __future__ import annotations
@@ -65,13 +69,29 @@ class StartAcquisition:
         The needle's expected centre at the start (dish mm).
     start_theta : float
         Its expected heading, radians.
+    recovering : Stop or None
+        None at the path's start (the ``acquire_*`` limits); in a hold, the stop it stands in
+        for: the ``recover_*`` limits apply, and a timeout is that stop.
+    avoid_center_mm : numpy.ndarray, shape (2,), or None
+        A view whose centre lies within ``avoid_mm`` of this is not the needle: in a hold for
+        a localization that did not move with the currents, the look-alike it followed (with
+        the coils off it is as steady as the needle).
+    avoid_mm : float
     """
 
-    def __init__(self, config: SafetyConfig, start_center_mm: np.ndarray, start_theta: float) -> None:
+    def __init__(self, config: SafetyConfig, start_center_mm: np.ndarray, start_theta: float, *, recovering: Stop | None = None,
+                 avoid_center_mm: np.ndarray | None = None, avoid_mm: float = 1.0) -> None:
         self.config = config
         self.start_center_mm = np.asarray(start_center_mm, dtype=float)
         self.start_theta = float(start_theta)
-        self.expectation = Expectation(self.start_center_mm, self.start_theta, config.acquire_radius_mm, config.acquire_max_deg)
+        self.recovering = recovering
+        if recovering is None:
+            self.radius_mm, self.max_deg, self.timeout_s = config.acquire_radius_mm, config.acquire_max_deg, config.acquire_timeout_s
+        else:
+            self.radius_mm, self.max_deg, self.timeout_s = config.recover_radius_mm, config.recover_max_deg, config.recover_timeout_s
+        self.avoid_center_mm = None if avoid_center_mm is None else np.asarray(avoid_center_mm, dtype=float)
+        self.avoid_mm = float(avoid_mm)
+        self.expectation = Expectation(self.start_center_mm, self.start_theta, self.radius_mm, self.max_deg)
         self._t0: float | None = None
         self._streak: list[Measurement] = []
         self.frames = 0
@@ -86,15 +106,23 @@ class StartAcquisition:
         if len(self._streak) >= int(cfg.acquire_frames):
             c = self._streak[-1].center_mm
             return AcquisitionStep(True, None, (
-                f"needle acquired after {self.frames} frames ({t_s - self._t0:.2f} s): centre ({c[0]:.1f}, {c[1]:.1f}) mm, "
+                f"needle {'acquired' if self.recovering is None else 'acquired again'} after {self.frames} frames "
+                f"({t_s - self._t0:.2f} s): centre ({c[0]:.1f}, {c[1]:.1f}) mm, "
                 f"{np.linalg.norm(c - self.start_center_mm):.1f} mm and "
-                f"{axis_angle_deg(self._streak[-1].theta, self.start_theta):.0f} deg from the start pose"))
-        if t_s - self._t0 >= cfg.acquire_timeout_s:
-            return AcquisitionStep(False, Stop(Status.ACQUISITION_FAILED, (
-                f"the needle was not found at the path's start: no {int(cfg.acquire_frames)} steady localizations within "
-                f"{cfg.acquire_radius_mm:g} mm / {cfg.acquire_max_deg:g} deg of the start pose in {cfg.acquire_timeout_s:g} s "
-                f"({self.frames} frames); last: {note}")), note)
+                f"{axis_angle_deg(self._streak[-1].theta, self.start_theta):.0f} deg from the {self._pose_name}"))
+        if t_s - self._t0 >= self.timeout_s:
+            missed = (f"no {int(cfg.acquire_frames)} steady localizations within {self.radius_mm:g} mm / {self.max_deg:g} deg "
+                      f"of the {self._pose_name} in {self.timeout_s:g} s ({self.frames} frames); last: {note}")
+            if self.recovering is None:
+                stop = Stop(Status.ACQUISITION_FAILED, f"the needle was not found at the path's start: {missed}")
+            else:
+                stop = Stop(self.recovering.code, f"{self.recovering.reason}; held with the coils off, the needle was not found again: {missed}")
+            return AcquisitionStep(False, stop, note)
         return AcquisitionStep(False, None, note)
+
+    @property
+    def _pose_name(self) -> str:
+        return "start pose" if self.recovering is None else "pose it was lost at"
 
     def _judge(self, m: Measurement) -> str:
         """Extend or restart the streak with ``m``; return what was wrong with it (or "steady")."""
@@ -104,9 +132,12 @@ class StartAcquisition:
             return m.reason or "no localization"
         off_mm = float(np.linalg.norm(np.asarray(m.center_mm) - self.start_center_mm))
         off_deg = axis_angle_deg(m.theta, self.start_theta)
-        if off_mm > cfg.acquire_radius_mm or off_deg > cfg.acquire_max_deg:
+        if off_mm > self.radius_mm or off_deg > self.max_deg:
             self._streak = []
-            return f"a needle {off_mm:.1f} mm / {off_deg:.0f} deg from the start pose"
+            return f"a needle {off_mm:.1f} mm / {off_deg:.0f} deg from the {self._pose_name}"
+        if self.avoid_center_mm is not None and float(np.linalg.norm(np.asarray(m.center_mm) - self.avoid_center_mm)) <= self.avoid_mm:
+            self._streak = []
+            return f"the view that did not move with the currents, {self.avoid_mm:g} mm or less from where it stood"
         if self._streak:
             last = self._streak[-1]
             moved_mm = float(np.linalg.norm(np.asarray(m.center_mm) - last.center_mm))

@@ -36,6 +36,12 @@ clock instead, as on a rig). A tick whose computation took longer than the
 period is marked ``deadline_missed``; at the wall clock late ticks are skipped,
 never bunched.
 
+With ``recover_attempts`` (``msx servo --recover``) a stop for a lost localization
+is a *hold* instead, that many times a run: the coils are zeroed at once, the
+path's clock stands still, and the needle is acquired again with the coils off
+near where the loop last put it (``HOLDING`` rows); then the path goes on from
+where it stood, the model and the checks started afresh from the found pose.
+
 Whatever ends the run (the path done, a safety stop, Ctrl-C, an exception) the
 coils are commanded to zero, that command is the log's last row, and the
 reason is an ``/events`` row; Ctrl-C and exceptions are re-raised afterwards.
@@ -63,13 +69,14 @@ from magsuture.control.reference import Reference
 from magsuture.errors import ConfigError, DeviceError
 from magsuture.formats.path import SuturePath, write_path
 from magsuture.formats.servo_log import ServoLogWriter
+from magsuture.frames import angle_difference
 from magsuture.rig import Rig
 from magsuture.localize.expectation import Expectation
 from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.endmotion import StuckEndCheck
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
-from magsuture.servo.safety import STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
+from magsuture.servo.safety import RECOVERABLE, STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
 from magsuture.servo.sensors import (contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_from_agreeing_end,
                                      place_long_view)
 from magsuture.servo.stillness import StillnessCheck
@@ -140,6 +147,10 @@ class ServoResult:
     deadline_misses : int
     zeroed : bool
         Whether the zeroing command was acknowledged by the driver.
+    holds : int
+        Holds the run took instead of a stop for a lost localization.
+    held_s : float
+        Loop time spent in them.
     """
 
     code: Status
@@ -152,6 +163,8 @@ class ServoResult:
     deadline_misses: int
     zeroed: bool
     events: list[tuple[float, str]] = field(default_factory=list)
+    holds: int = 0
+    held_s: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -306,6 +319,10 @@ def run_servo(
     events: list[tuple[float, str]] = []
     sums = {"true": 0.0, "n_true": 0, "meas": 0.0, "n_meas": 0}
     counters = {"ticks": 0, "misses": 0}
+    holds = 0  # holds taken instead of a stop for a lost localization
+    held_s = 0.0  # loop time spent in finished holds
+    recovery: StartAcquisition | None = None  # while holding: the acquisition that looks for the needle again
+    hold_t0 = 0.0  # when the current hold began
     t = 0.0
     k = 0
     stop: Stop | None = None
@@ -364,9 +381,11 @@ def run_servo(
                 predicted = predict_pose(rig, c0, th0, i0, t - tp)
                 axis = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
                 slide_mm = float((np.asarray(predicted[0]) - c0) @ axis)
+            # At the start, and in a hold, the needle is looked for with the coils off near where it should lie.
+            acquirer = acquisition if t_path0 is None else recovery
             expect = None
-            if t_path0 is None:
-                expect = acquisition.expectation
+            if acquirer is not None:
+                expect = acquirer.expectation
             elif predicted is not None and safety.search_radius_mm is not None:
                 # Lines at twice the jump limit to the predicted axis are looked past (a crossing look-alike).
                 expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
@@ -379,7 +398,7 @@ def run_servo(
             if track_reversed:
                 measurement = measurement.reversed()
             slack = safety.partial_view_slack_mm
-            prior = acquisition.start_center_mm if t_path0 is None else (None if predicted is None else predicted[0])
+            prior = acquirer.start_center_mm if acquirer is not None else (None if predicted is None else predicted[0])
             if occluders and safety.occluder_tolerance_mm is not None and slack is not None:
                 # An unconfirmed end further off the prediction than a jump may go fixes nothing (a mask
                 # that stopped short of a hidden tail): a partial view, not a jump that may start a re-seed.
@@ -395,7 +414,7 @@ def run_servo(
                     # Shorter: an end where the prior puts one is that end (the tail of a needle whose tip fades).
                     measurement = place_from_agreeing_end(measurement, prior, 2.0 * half_mm, slack_mm=slack, tolerance_mm=safety.end_match_mm)
             if stuck_ends is not None:
-                if predicted is None or t_path0 is None:
+                if predicted is None or acquirer is not None:
                     stuck_ends.reset()
                 else:
                     stuck_ends.advance(slide_mm)
@@ -407,9 +426,9 @@ def run_servo(
                         event(Status.END_HELD, found, t)
             partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
             if partial:
-                if t_path0 is None:
-                    # At the start the prior is where the needle physically lies (coils off).
-                    measurement = contain_in_needle(measurement, acquisition.start_center_mm, 2.0 * half_mm, slack_mm=slack)
+                if acquirer is not None:
+                    # At the start (and in a hold) the prior is where the needle physically lies (coils off).
+                    measurement = contain_in_needle(measurement, acquirer.start_center_mm, 2.0 * half_mm, slack_mm=slack)
                 elif predicted is not None:
                     # While tracking the prior is the model's prediction, and a view placed from it cannot
                     # contradict it along the axis: the model may carry it only max_carry_mm.
@@ -426,14 +445,27 @@ def run_servo(
             # only once the supervisor trusts it (a wrong tip-placed scrap is a rejected jump).
             fixes_place = measurement.ok and not partial
             acquiring = False
-            if t_path0 is None:
-                step = acquisition.offer(measurement, t)
+            if acquirer is not None:
+                step = acquirer.offer(measurement, t)
                 if step.stop is not None:
                     stop = step.stop
                     break
-                if step.done:
+                if step.done and t_path0 is None:
                     t_path0 = t
                     event(Status.NEEDLE_ACQUIRED, step.note, t)
+                elif step.done:
+                    # The path goes on from where it stood; nothing judged before the hold carries over.
+                    if abs(float(angle_difference(measurement.theta, acquirer.start_theta))) > math.pi / 2:
+                        # The coils were off: the tip is where the track had it, whichever end the frame names so.
+                        measurement = measurement.reversed()
+                    t_path0 += t - hold_t0
+                    held_s += t - hold_t0
+                    recovery = None
+                    supervisor.restart()
+                    along_blind_mm = 0.0
+                    if stillness:
+                        stillness.reset()
+                    event(Status.NEEDLE_REACQUIRED, f"{step.note}; the path goes on", t)
                 else:
                     acquiring = True
             verdict = supervisor.assess(measurement, t, predicted, anchored=fixes_place) if not acquiring else None
@@ -441,7 +473,7 @@ def run_servo(
                 along_blind_mm = 0.0
             for code, why in verdict.events if verdict is not None else ():
                 event(code, why, t)
-            if verdict is not None and pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None:
+            if verdict is not None and pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None and not holds:
                 if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
                     verdict = verdict.turned()
                     supervisor.turn_track()
@@ -483,7 +515,30 @@ def run_servo(
                           f"(evidence {-polarity.threshold:g} reached); heading turned by 180 deg", t)
             elif still_stop is not None:
                 verdict = replace(verdict, stop=still_stop)
-            ref = reference(0.0 if t_path0 is None else t - t_path0)
+            if (verdict is not None and verdict.stop is not None and verdict.stop.code in RECOVERABLE
+                    and holds < int(safety.recover_attempts) and (predicted is not None or pose_for_prediction is not None)):
+                # Hold instead of stopping: coils off now, the needle looked for again where the loop last put it.
+                holds += 1
+                lost_at = predicted if predicted is not None else (pose_for_prediction[0], pose_for_prediction[1])
+                # A localization that did not move with the currents followed a look-alike, as steady as
+                # the needle once the coils are off: the hold does not take it for the needle again.
+                look_alike = (verdict.center_mm if verdict.stop.code == Status.LOCALIZATION_UNRESPONSIVE and verdict.center_mm is not None
+                              else None)
+                recovery = StartAcquisition(safety, np.asarray(lost_at[0], dtype=float), float(lost_at[1]), recovering=verdict.stop,
+                                            avoid_center_mm=look_alike, avoid_mm=safety.still_min_predicted_mm)
+                hold_t0 = t
+                c = recovery.start_center_mm
+                event(Status.HOLD_STARTED, (
+                    f"hold {holds} of {int(safety.recover_attempts)} instead of a stop ({verdict.stop.reason}): coils zeroed, "
+                    f"the path's clock stopped, the needle looked for within {safety.recover_radius_mm:g} mm of "
+                    f"({c[0]:.1f}, {c[1]:.1f}) mm"), t)
+                pose_for_prediction, trusted_before, verdict, acquiring = None, None, None, True
+                controller.reset()
+                monitor.restart()
+                if stuck_ends is not None:
+                    stuck_ends.reset()
+            path_t = 0.0 if t_path0 is None else (hold_t0 if recovery is not None else t) - t_path0
+            ref = reference(path_t)
             last["ref"] = ref.position_mm
             true_center = getattr(frame, "true_center_mm", None)
             if true_center is not None:
@@ -504,8 +559,8 @@ def run_servo(
                 break
             stage = "control"
             if verdict is None:
-                status = Status.ACQUIRING
-                currents = zeros  # the coils stay off until the needle is found at the start
+                status = Status.ACQUIRING if recovery is None else Status.HOLDING
+                currents = zeros  # the coils stay off until the needle is found (at the start, or again in a hold)
             elif verdict.center_mm is None:
                 status = verdict.status
                 currents = zeros  # nothing trusted yet: hold still until the first localization
@@ -567,7 +622,7 @@ def run_servo(
                 })
                 last_progress, last_progress_ticks = now, counters["ticks"]
             t_prev = t
-            if t_path0 is not None and t - t_path0 >= end_t:
+            if t_path0 is not None and recovery is None and t - t_path0 >= end_t:
                 stop = Stop(Status.END_OF_PATH, f"path done at t = {t:.2f} s (path started at {t_path0:.2f} s)")
                 break
             if loop.max_seconds is not None and t >= loop.max_seconds:
@@ -601,6 +656,8 @@ def run_servo(
         deadline_misses=counters["misses"],
         zeroed=zeroed,
         events=events,
+        holds=holds,
+        held_s=held_s + (t - hold_t0 if recovery is not None else 0.0),
     )
 
 

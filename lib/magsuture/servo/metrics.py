@@ -51,6 +51,11 @@ class TrackingSummary:
     acquisition_s : float
         Time from the first tick to the path's start (the needle acquired at the
         start pose with the coils off); NaN when the path never started.
+    holds : int
+        Holds instead of a stop for a lost localization (coils off, the needle
+        acquired again); their rows are not tracking ticks either.
+    held_s : float
+        Time spent holding (its ticks times the period).
     """
 
     ticks: int
@@ -63,14 +68,18 @@ class TrackingSummary:
     status_counts: dict
     stop: str
     acquisition_s: float = float("nan")
+    holds: int = 0
+    held_s: float = 0.0
 
 
 def tracking_summary(log: ServoLog) -> TrackingSummary:
     """Tracking statistics of a run read with :func:`~magsuture.formats.servo_log.read_servo_log`."""
     rows = log.log
     status = rows["status"]
-    # The acquisition's rows precede the path: their reference is the start, their coils off.
-    running = (status < 100) & (status != int(Status.ACQUIRING))
+    # The acquisition's rows precede the path: their reference is the start, their coils off; a hold's
+    # rows (coils off, the path's clock stopped) are no tracking either.
+    holding = status == int(Status.HOLDING)
+    running = (status < 100) & (status != int(Status.ACQUIRING)) & ~holding
     ref = rows["tip_ref_mm"][running]
     true = rows["tip_true_mm"][running]
     meas = rows["tip_measured_mm"][running]
@@ -94,6 +103,8 @@ def tracking_summary(log: ServoLog) -> TrackingSummary:
         status_counts=counts,
         stop=names.get(int(status[-1]), str(int(status[-1]))) if len(status) else "none",
         acquisition_s=float(t[0] - rows["t_s"][0]) if len(t) else float("nan"),
+        holds=int(np.sum(np.asarray(log.events.get("code", []), dtype=int) == int(Status.HOLD_STARTED))),
+        held_s=float(np.count_nonzero(holding) / float(log.attrs.get("rate_hz") or 30.0)),
     )
 
 

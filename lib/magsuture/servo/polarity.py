@@ -139,6 +139,11 @@ class PolarityMonitor:
         self.static_total = 0.0
         self.reversals = 0
 
+    def restart(self) -> None:
+        """Forget the evidence gathered on the track before a hold (its reversals still count)."""
+        self.total = 0.0
+        self.static_total = 0.0
+
     def start_reversed(self, center_mm: np.ndarray, theta: float, start_mm: np.ndarray, half_length_mm: float) -> bool:
         """Whether the first pose has its tail nearer the path's start than its tip (so it is reversed)."""
         if not (self.config.enabled and self.config.start_prior):

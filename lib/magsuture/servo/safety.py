@@ -36,6 +36,15 @@ trusted one; the answer is the pose to control on and a status:
   a driver that fails or does not answer within ``driver_timeout_s``, and a
   read-back that disagrees with the command for ``readback_bad_ticks`` ticks.
 
+A stop for a lost localization (stale, or a pose that does not move with the
+currents: :data:`RECOVERABLE`) may instead be a **hold**, ``recover_attempts``
+times in a run: the coils are zeroed at once (the same command as a stop's) and
+stay off, the path's clock stands still, and the needle, which does not move
+without a field, is acquired again near where the loop last put it (the
+``recover_*`` limits, as at the start); then the path goes on from where it
+stood. A hold that finds no needle within ``recover_timeout_s`` is the stop it
+stood in for.
+
 Before any of that, the loop acquires the needle at the path's start with the
 coils off (:mod:`magsuture.servo.acquire`, the ``acquire_*`` limits), and a run
 whose needle is not found there **stops** before any current flows.
@@ -58,7 +67,7 @@ from magsuture.frames import angle_difference, needle_endpoints, wrap_angle
 from magsuture.rig import Rig
 from magsuture.servo.sensors import Measurement
 
-__all__ = ["Status", "STATUS_NAMES", "SafetyConfig", "Stop", "Assessment", "SafetySupervisor"]
+__all__ = ["Status", "STATUS_NAMES", "RECOVERABLE", "SafetyConfig", "Stop", "Assessment", "SafetySupervisor"]
 
 _MM = 1e-3
 
@@ -72,6 +81,7 @@ class Status(IntEnum):
     REJECTED_JUMP = 3
     FLIPPED = 4
     ACQUIRING = 5
+    HOLDING = 6  # the coils off after the localization was given up, the needle looked for again
     # events that are not stops
     STARTED = 50
     DRIVER_READY = 51
@@ -82,6 +92,8 @@ class Status(IntEnum):
     NEEDLE_ACQUIRED = 56
     LOCALIZATION_RESEEDED = 57
     END_HELD = 58
+    HOLD_STARTED = 59
+    NEEDLE_REACQUIRED = 60
     # stops
     END_OF_PATH = 100
     TIME_LIMIT = 101
@@ -109,6 +121,9 @@ class Status(IntEnum):
 
 
 STATUS_NAMES: dict[int, str] = {int(s): s.name.lower() for s in Status}
+
+RECOVERABLE = (Status.STALE_LOCALIZATION, Status.LOCALIZATION_UNRESPONSIVE)
+"""Stops a hold may take instead (``recover_attempts``): the localizer lost the needle, nothing else failed."""
 
 
 @dataclass(frozen=True)
@@ -211,6 +226,15 @@ class SafetyConfig:
         With the check, also take a view whose end goes the other way than the model slides
         the needle for a partial one (``--wrong-way-ends``, the default; ``--no-wrong-way-ends``
         judges only an end that stays put).
+    recover_attempts : int
+        How many times a run may hold instead of stopping for a lost localization
+        (:data:`RECOVERABLE`): the coils off, the path's clock stopped, the needle acquired
+        again (0: every such loss stops the run).
+    recover_timeout_s : float
+        Longest a hold may look for the needle before it is the stop it stood in for.
+    recover_radius_mm, recover_max_deg : float
+        How far from where the loop last put it the needle may be found again (centre
+        distance; the angle between the axes); the localizer looks no further.
     """
 
     stale_timeout_s: float = 2.0
@@ -248,6 +272,10 @@ class SafetyConfig:
     stuck_end_max_fraction: float = 0.3
     stuck_end_hold_mm: float = 0.5
     stuck_end_wrong_way: bool = True
+    recover_attempts: int = 0
+    recover_timeout_s: float = 5.0
+    recover_radius_mm: float = 8.0
+    recover_max_deg: float = 30.0
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -258,7 +286,7 @@ class SafetyConfig:
         positive = ("stale_timeout_s", "max_jump_mm", "max_jump_deg", "max_tracking_error_mm", "driver_timeout_s", "zero_timeout_s",
                     "acquire_timeout_s", "acquire_radius_mm", "acquire_max_deg", "acquire_still_mm", "acquire_still_deg",
                     "still_min_predicted_mm", "still_max_fraction", "still_friction_margin", "stuck_end_min_predicted_mm",
-                    "stuck_end_max_fraction", "stuck_end_hold_mm")
+                    "stuck_end_max_fraction", "stuck_end_hold_mm", "recover_timeout_s", "recover_radius_mm", "recover_max_deg")
         optional = tuple(n for n in ("search_radius_mm", "max_coast_mm", "max_carry_mm", "still_window_s", "stuck_end_window_s") if getattr(self, n) is not None)
         for name in positive + optional:
             if getattr(self, name) <= 0:
@@ -269,6 +297,10 @@ class SafetyConfig:
             raise ConfigError(f"safety: reseed_frames must be a whole number; got {self.reseed_frames}")
         if int(self.acquire_frames) != self.acquire_frames:
             raise ConfigError(f"safety: acquire_frames must be a whole number; got {self.acquire_frames}")
+        if int(self.recover_attempts) != self.recover_attempts:
+            raise ConfigError(f"safety: recover_attempts must be a whole number; got {self.recover_attempts}")
+        if self.recover_attempts and not int(self.acquire_frames):
+            raise ConfigError("safety: recover_attempts needs acquire_frames > 0 (a hold acquires the needle again as at the start)")
 
     @property
     def carry_limit_mm(self) -> float | None:
@@ -442,6 +474,14 @@ class SafetySupervisor:
         if predicted is None:
             return Assessment(None, None, status, None, events)
         return Assessment(np.asarray(predicted[0], dtype=float), float(predicted[1]), status, None, events)
+
+    def restart(self) -> None:
+        """Forget the track (after a hold the needle was acquired again): the next measurement is trusted as the first."""
+        self._last_trusted_t = None
+        self._start_t = None
+        self._lost = False
+        self._rejected = []
+        self._last_trusted = None
 
     def turn_track(self) -> None:
         """The loop turned the track by 180 degrees (tip and tail swapped): remember its poses turned too.
