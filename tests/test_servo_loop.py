@@ -928,3 +928,28 @@ def test_a_needle_found_again_keeps_the_tip_the_track_had(tmp_path):
     found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]
     row = int(np.flatnonzero(log.log["t_s"] >= found)[0])
     np.testing.assert_allclose(log.log["tip_measured_mm"][row], log.log["tip_true_mm"][row], atol=1e-6)
+
+
+class _BlindThenPartial(_BlindBetween):
+    """Blind from 1 s to 2.5 s, then only the tip's half of the needle until 3.5 s, then the whole needle."""
+
+    def measure(self, frame, t_s):
+        m = super().measure(frame, t_s)
+        if m.ok and 2.5 <= t_s < 3.5:
+            c, th = np.asarray(m.center_mm), m.theta
+            u = np.array([math.cos(th), math.sin(th)])
+            half = RIG.needle_length_m * 1e3 / 2
+            visible = np.array([c, c + half * u])  # tail end first
+            return Measurement(c + 0.5 * half * u, th, True, visible_mm=visible, basis="guess")
+        return m
+
+
+def test_a_hold_does_not_place_the_needle_from_a_partial_view(tmp_path):
+    # A partial view placed from the estimate the loop lost the needle with would put it back there.
+    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    result, log, _, _ = _run(tmp_path, sensor=_BlindThenPartial((1.0, 2.5)), safety=safety)
+    assert result.code == Status.END_OF_PATH and result.holds == 1
+    found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]
+    assert found >= 3.5 + (safety.acquire_frames - 1) / 30 - 1e-9
+    row = int(np.flatnonzero(log.log["t_s"] >= found)[0])
+    np.testing.assert_allclose(log.log["tip_measured_mm"][row], log.log["tip_true_mm"][row], atol=1e-6)

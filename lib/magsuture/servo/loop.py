@@ -426,8 +426,12 @@ def run_servo(
                         event(Status.END_HELD, found, t)
             partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
             if partial:
-                if acquirer is not None:
-                    # At the start (and in a hold) the prior is where the needle physically lies (coils off).
+                if acquirer is not None and acquirer.recovering is not None:
+                    # In a hold the prior is the estimate the loop lost the needle with: a view placed from it
+                    # would find the needle again where the estimate already was (held-out D seed 6 at 26 s).
+                    measurement = missing("only part of the needle seen: in a hold its place along the axis is unknown")
+                elif acquirer is not None:
+                    # At the start the prior is where the needle physically lies (coils off, placed there).
                     measurement = contain_in_needle(measurement, acquirer.start_center_mm, 2.0 * half_mm, slack_mm=slack)
                 elif predicted is not None:
                     # While tracking the prior is the model's prediction, and a view placed from it cannot
