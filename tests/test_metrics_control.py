@@ -149,3 +149,13 @@ def test_a_holds_rows_are_not_tracking_and_its_time_is_counted_apart(tmp_path):
     assert m["n_ticks"] == 80 and m["tip_max_mm"] == pytest.approx(3.0)
     assert m["n_holds"] == 1 and m["held_s"] == pytest.approx(1.0)
     assert m["duration_s"] == pytest.approx(99 * 0.05 - 1.0)
+
+
+def test_a_run_that_ends_in_a_hold_ends_its_tracking_where_the_hold_began(tmp_path):
+    # The hold found no needle: its rows and the zeroing row after them (the needle at rest, the reference
+    # standing) are the hold's, not tracking.
+    run = write_run(tmp_path / "e.servo.h5", offset=lambda t: np.array([9.0, 0.0]) if t >= 4.0 else np.array([3.0, 0.0]),
+                    status=lambda k: 104 if k == 99 else (6 if k >= 80 else 0), events=1, event_code=59)
+    m = summarize_control([servo_series(run, name="e")])
+    assert m["n_ticks"] == 80 and m["tip_max_mm"] == pytest.approx(3.0) and m["stop"] == "104"
+    assert m["duration_s"] == pytest.approx(79 * 0.05) and m["n_holds"] == 1 and m["held_s"] == pytest.approx(19 * 0.05)

@@ -120,7 +120,9 @@ class ServoSeries:
     n_holds : int
         Holds the run took instead of a stop for a lost localization (``msx servo --recover``).
     held_s : float
-        Time spent in them (their rows are dropped from the series; ``duration_s`` leaves it out).
+        Time spent in them (their rows are dropped from the series).
+    held_between_s : float
+        The part of it between the series' first and last ticks (``duration_s`` leaves it out).
     """
 
     name: str
@@ -139,6 +141,7 @@ class ServoSeries:
     stop: str = ""
     n_holds: int = 0
     held_s: float = 0.0
+    held_between_s: float = 0.0
 
 
 def _rig(attrs: dict) -> dict:
@@ -191,7 +194,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
     simulated = bool(np.isfinite(logd["tip_true_mm"]).all(1).any())
     status = logd.get("status")
     stop = ""
-    held_ticks = 0
+    held_ticks = held_between = 0
     if status is not None and len(status):
         names = {int(k): v for k, v in status_names_of(servo).items()}
         stop = str(names.get(int(status[-1]), int(status[-1])))
@@ -199,7 +202,12 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         # a run that never started its path has no tracking row at all (not even its zeroing row).
         # A hold's rows (coils off, the path's clock stopped, the needle looked for again) are no tracking either.
         keep = (status != int(Status.ACQUIRING)) & (status != int(Status.HOLDING))
+        if len(status) > 1 and status[-2] == int(Status.HOLDING):
+            keep[-1] = False  # the zeroing row of a hold that found no needle: the hold's state, not a tracking tick
         held_ticks = int(np.count_nonzero(status == int(Status.HOLDING)))
+        kept = np.flatnonzero(keep)
+        if len(kept):
+            held_between = int(np.count_nonzero(status[kept[0]:kept[-1]] == int(Status.HOLDING)))
         if not keep[:-1].any():
             keep[:] = False
         if not keep.all():
@@ -231,6 +239,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         stop=stop,
         n_holds=int(np.sum(np.asarray(servo.events.get("code", []), dtype=int) == int(Status.HOLD_STARTED))),
         held_s=held_ticks / float(servo.attrs.get("rate_hz") or 30.0),
+        held_between_s=held_between / float(servo.attrs.get("rate_hz") or 30.0),
     )
 
 
@@ -289,7 +298,7 @@ def summarize_control(runs: Sequence[ServoSeries], config: ControlConfig = Contr
     return {
         "n_runs": len(runs),
         "n_ticks": n,
-        "duration_s": float(sum(r.t_s[-1] - r.t_s[0] - r.held_s for r in runs if len(r.t_s))),
+        "duration_s": float(sum(r.t_s[-1] - r.t_s[0] - r.held_between_s for r in runs if len(r.t_s))),
         "tracked_fraction": len(known) / n if n else math.nan,
         "tip_rms_mm": float(np.sqrt(np.mean(known**2))) if len(known) else math.nan,
         "tip_max_mm": float(known.max()) if len(known) else math.nan,
