@@ -888,28 +888,39 @@ def test_without_holds_a_lost_localization_stops_as_before(tmp_path):
 
 
 class _LockedOnAnEdge(GroundTruthSensor):
-    """The true pose, but from 1 s to 4 s the view stays where the needle was at 1 s (an edge it was seen by)."""
+    """The true pose, but from 1 s to ``until_s`` the view stays where the needle was at 1 s (an edge it was seen by)."""
+
+    def __init__(self, until_s):
+        super().__init__()
+        self.until_s = until_s
 
     def measure(self, frame, t_s):
         m = super().measure(frame, t_s)
         if t_s <= 1.0:
             self.held = m
-        elif t_s < 4.0:
+        elif t_s < self.until_s:
             return self.held
         return m
 
 
-def test_a_view_that_does_not_move_with_the_currents_holds_and_the_needle_is_found_where_it_slid(tmp_path):
-    safety = SafetyConfig(max_tracking_error_mm=40.0, recover_attempts=1)
-    result, log, driver, _ = _run(tmp_path, sensor=_LockedOnAnEdge(), safety=safety, plant=PlantConfig(),
+def test_a_view_that_does_not_move_with_the_currents_holds_and_is_taken_again_only_once(tmp_path):
+    # The first hold may take the judged view again (the needle may be held by the tissue, which the
+    # model does not know); judged again, it is not the needle, and the second hold waits for another.
+    # Unseen through two stillness windows the needle slides 9 mm on: the hold looks within 12 mm.
+    safety = SafetyConfig(max_tracking_error_mm=40.0, recover_attempts=3, recover_radius_mm=12.0)
+    result, log, driver, _ = _run(tmp_path, sensor=_LockedOnAnEdge(until_s=7.0), safety=safety, plant=PlantConfig(),
                                   controller=TipController(RIG, MSX_CONTROL))
-    hold = log.event_reasons[log.events["code"].tolist().index(int(Status.HOLD_STARTED))]
-    assert "does not move with the currents" in hold
-    assert result.code == Status.END_OF_PATH and result.holds == 1
-    # Re-acquired on the needle itself, wherever the currents had slid it while the view stood still.
-    found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]
-    row = int(np.flatnonzero(log.log["t_s"] >= found)[0])
+    codes = log.events["code"]
+    holds = log.events["t_s"][codes == int(Status.HOLD_STARTED)]
+    found = log.events["t_s"][codes == int(Status.NEEDLE_REACQUIRED)]
+    reasons = [r for r, c in zip(log.event_reasons, codes) if c == int(Status.HOLD_STARTED)]
+    assert len(holds) >= 2 and all("does not move with the currents" in r for r in reasons[:2])
+    assert found[0] - holds[0] < 0.5  # the same view, taken again at once
+    assert found[1] > 7.0  # the second hold waited for the needle itself
+    row = int(np.flatnonzero(log.log["t_s"] >= found[1])[0])
     np.testing.assert_allclose(log.log["tip_measured_mm"][row], log.log["tip_true_mm"][row], atol=1e-6)
+    assert result.code == Status.END_OF_PATH
+    np.testing.assert_array_equal(log.log["currents_cmd_A"][log.log["status"] == int(Status.HOLDING)], 0.0)
 
 
 class _BlindThenSwapped(_BlindBetween):

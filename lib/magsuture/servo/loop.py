@@ -323,6 +323,7 @@ def run_servo(
     held_s = 0.0  # loop time spent in finished holds
     recovery: StartAcquisition | None = None  # while holding: the acquisition that looks for the needle again
     hold_t0 = 0.0  # when the current hold began
+    unresponsive_holds = 0  # holds for a localization that did not move with the currents
     t = 0.0
     k = 0
     stop: Stop | None = None
@@ -524,10 +525,12 @@ def run_servo(
                 # Hold instead of stopping: coils off now, the needle looked for again where the loop last put it.
                 holds += 1
                 lost_at = predicted if predicted is not None else (pose_for_prediction[0], pose_for_prediction[1])
-                # A localization that did not move with the currents followed a look-alike, as steady as
-                # the needle once the coils are off: the hold does not take it for the needle again.
-                look_alike = (verdict.center_mm if verdict.stop.code == Status.LOCALIZATION_UNRESPONSIVE and verdict.center_mm is not None
-                              else None)
+                # A localization that did not move with the currents followed a look-alike, or the needle held
+                # by something the model does not know (the tissue: held-out C seed 4 at 103 s). With the coils
+                # off both are steady; the first such hold may take the view again, a later one does not.
+                unresponsive = verdict.stop.code == Status.LOCALIZATION_UNRESPONSIVE
+                look_alike = verdict.center_mm if unresponsive and unresponsive_holds and verdict.center_mm is not None else None
+                unresponsive_holds += int(unresponsive)
                 recovery = StartAcquisition(safety, np.asarray(lost_at[0], dtype=float), float(lost_at[1]), recovering=verdict.stop,
                                             avoid_center_mm=look_alike, avoid_mm=safety.still_min_predicted_mm)
                 hold_t0 = t

@@ -43,7 +43,10 @@ stay off, the path's clock stands still, and the needle, which does not move
 without a field, is acquired again near where the loop last put it (the
 ``recover_*`` limits, as at the start); then the path goes on from where it
 stood. A hold that finds no needle within ``recover_timeout_s`` is the stop it
-stood in for.
+stood in for. A hold takes only views that place the needle themselves (a partial
+view would be placed from the estimate that lost it), and after a second stop for
+a localization that did not move with the currents not the view judged so (the
+first may be the needle held by the tissue, which the model does not know).
 
 Before any of that, the loop acquires the needle at the path's start with the
 coils off (:mod:`magsuture.servo.acquire`, the ``acquire_*`` limits), and a run
