@@ -145,6 +145,7 @@ def test_a_holds_rows_are_not_tracking_and_its_time_is_counted_apart(tmp_path):
                     status=lambda k: 6 if 40 <= k < 60 else (100 if k == 99 else 0), events=1, event_code=59)
     series = servo_series(run, name="h")
     assert series.n_holds == 1 and series.held_s == pytest.approx(20 * 0.05)
+    assert series.hold_spans_s == [pytest.approx((2.0, 2.95))]
     m = summarize_control([series])
     assert m["n_ticks"] == 80 and m["tip_max_mm"] == pytest.approx(3.0)
     assert m["n_holds"] == 1 and m["held_s"] == pytest.approx(1.0)

@@ -68,7 +68,8 @@ def test_servo_run_plot(tmp_path):
     tip = ref + np.stack([np.exp(-t), 0.5 * np.sin(t)], axis=1)
     tip[50:60] = np.nan
     err = np.hypot(*(tip - ref).T)
-    s = ServoSeries("run1", "B", t, ref, tip, err, "measured", np.zeros((200, 4)), 10.0, np.full(200, 20.0), np.zeros(200, bool), 0)
+    s = ServoSeries("run1", "B", t, ref, tip, err, "measured", np.zeros((200, 4)), 10.0, np.full(200, 20.0), np.zeros(200, bool), 0,
+                    n_holds=1, held_s=0.3, hold_spans_s=[(4.0, 4.3)])
     assert_real_png(servo_run_plot(s, tmp_path / "s.png", threshold_mm=2.0))
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +123,8 @@ class ServoSeries:
         Time spent in them (their rows are dropped from the series).
     held_between_s : float
         The part of it between the series' first and last ticks (``duration_s`` leaves it out).
+    hold_spans_s : list of (float, float)
+        Loop time of each hold's first and last row (for plots).
     """
 
     name: str
@@ -142,6 +144,7 @@ class ServoSeries:
     n_holds: int = 0
     held_s: float = 0.0
     held_between_s: float = 0.0
+    hold_spans_s: list = field(default_factory=list)
 
 
 def _rig(attrs: dict) -> dict:
@@ -195,6 +198,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
     status = logd.get("status")
     stop = ""
     held_ticks = held_between = 0
+    spans: list[tuple[float, float]] = []
     if status is not None and len(status):
         names = {int(k): v for k, v in status_names_of(servo).items()}
         stop = str(names.get(int(status[-1]), int(status[-1])))
@@ -204,7 +208,11 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         keep = (status != int(Status.ACQUIRING)) & (status != int(Status.HOLDING))
         if len(status) > 1 and status[-2] == int(Status.HOLDING):
             keep[-1] = False  # the zeroing row of a hold that found no needle: the hold's state, not a tracking tick
-        held_ticks = int(np.count_nonzero(status == int(Status.HOLDING)))
+        holding = status == int(Status.HOLDING)
+        held_ticks = int(np.count_nonzero(holding))
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], holding.astype(np.int8), [0]])))
+        t_all = servo.log["t_s"].astype(float)
+        spans = [(float(t_all[a]), float(t_all[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
         kept = np.flatnonzero(keep)
         if len(kept):
             held_between = int(np.count_nonzero(status[kept[0]:kept[-1]] == int(Status.HOLDING)))
@@ -240,6 +248,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         n_holds=int(np.sum(np.asarray(servo.events.get("code", []), dtype=int) == int(Status.HOLD_STARTED))),
         held_s=held_ticks / float(servo.attrs.get("rate_hz") or 30.0),
         held_between_s=held_between / float(servo.attrs.get("rate_hz") or 30.0),
+        hold_spans_s=spans,
     )
 
 

@@ -192,7 +192,8 @@ def _servo_view(ref_mm: np.ndarray, tip_mm: np.ndarray, dish_radius_mm: float) -
 def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_mm: float = 42.5, threshold_mm: float | None = None) -> Path:
     """A servo run: the tip's path against the reference in the dish, and the tip error over time.
 
-    Ticks without a known tip (localization failed on a rig) are shaded.
+    Ticks without a known tip (localization failed on a rig) are shaded, and so, in
+    another colour, are holds (the coils off while the needle was looked for again).
 
     Parameters
     ----------
@@ -229,6 +230,10 @@ def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_
     step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     for k, (a, b) in enumerate(true_runs(~np.isfinite(series.error_mm))):
         ax_err.axvspan(t[a] - step / 2, t[b - 1] + step / 2, color="#a0aec0", alpha=0.35, lw=0, label="no localization" if k == 0 else None)
+    for k, (a, b) in enumerate(getattr(series, "hold_spans_s", []) or []):
+        ax_err.axvspan(a - step / 2, b + step / 2, color="#dd6b20", alpha=0.3, lw=0)
+        # A hold of a fraction of a second is narrower than a pixel on a 200 s axis: its start is marked too.
+        ax_err.axvline(a, color="#dd6b20", lw=1.0, ls=":", label="hold (coils off)" if k == 0 else None)
     peak = max(float(np.nanmax(series.error_mm)) if np.isfinite(series.error_mm).any() else 0.0, threshold_mm or 0.0)
     ax_err.set_ylim(0, max(peak * 1.2, 0.1))
     ax_err.set_xlabel("time (s)")
