@@ -150,6 +150,7 @@ def test_a_holds_rows_are_not_tracking_and_its_time_is_counted_apart(tmp_path):
     assert m["n_ticks"] == 80 and m["tip_max_mm"] == pytest.approx(3.0)
     assert m["n_holds"] == 1 and m["held_s"] == pytest.approx(1.0)
     assert m["duration_s"] == pytest.approx(99 * 0.05 - 1.0)
+    assert any(n.startswith("Holds") and "h 1 (1.0 s)" in n for n in control_notes([series], ControlConfig()))
 
 
 def test_a_run_that_ends_in_a_hold_ends_its_tracking_where_the_hold_began(tmp_path):

@@ -351,6 +351,10 @@ def control_notes(runs: Sequence[ServoSeries], config: ControlConfig, limits: Se
         "Loop time: the 'total' stage latency of each tick (the sum of the stages when there is no total); it and the "
         "missed deadlines cover every tick the loop ran, the acquisition's included (ticks counts the path's only).",
     ]
+    held = [f"{r.name} {r.n_holds} ({r.held_s:.1f} s)" for r in runs if r.n_holds]
+    if held:
+        notes.append("Holds (a lost localization held with the coils off and the needle looked for again; their ticks are "
+                     f"not tracking, n_holds and held_s in metrics.csv): {', '.join(held)}.")
     measured = [r.name for r in runs if r.tip_source == "measured"]
     if measured:
         notes.append(f"No ground truth in {', '.join(measured)}: their error is against the localized tip.")
