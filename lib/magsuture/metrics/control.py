@@ -20,7 +20,8 @@ import yaml
 
 from magsuture.errors import InputError
 from magsuture.formats.servo_log import ServoLog
-from magsuture.servo.metrics import status_names_of
+from magsuture.metrics.spans import true_runs
+from magsuture.servo.metrics import holds_of, status_names_of
 from magsuture.servo.safety import Status
 
 __all__ = [
@@ -197,7 +198,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
     simulated = bool(np.isfinite(logd["tip_true_mm"]).all(1).any())
     status = logd.get("status")
     stop = ""
-    held_ticks = held_between = 0
+    held_between = 0
     spans: list[tuple[float, float]] = []
     if status is not None and len(status):
         names = {int(k): v for k, v in status_names_of(servo).items()}
@@ -208,11 +209,8 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         keep = (status != int(Status.ACQUIRING)) & (status != int(Status.HOLDING))
         if len(status) > 1 and status[-2] == int(Status.HOLDING):
             keep[-1] = False  # the zeroing row of a hold that found no needle: the hold's state, not a tracking tick
-        holding = status == int(Status.HOLDING)
-        held_ticks = int(np.count_nonzero(holding))
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], holding.astype(np.int8), [0]])))
         t_all = servo.log["t_s"].astype(float)
-        spans = [(float(t_all[a]), float(t_all[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
+        spans = [(float(t_all[a]), float(t_all[b - 1])) for a, b in true_runs(status == int(Status.HOLDING))]
         kept = np.flatnonzero(keep)
         if len(kept):
             held_between = int(np.count_nonzero(status[kept[0]:kept[-1]] == int(Status.HOLDING)))
@@ -229,6 +227,8 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
     error = np.hypot(*(tip - ref).T) if len(ref) else np.zeros(0)
     env = str(servo.attrs.get("environment") or "").strip().upper() or "?"
     limit, _ = current_limit(servo.attrs)
+    n_holds, held_s = holds_of(servo)
+    rate_hz = float(servo.attrs.get("rate_hz") or 30.0)
     return ServoSeries(
         name=name,
         environment=env if env in ("A", "B", "C", "D") else "?",
@@ -245,9 +245,9 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
         n_events=len(servo.events.get("t_s", [])),
         dish_radius_mm=float(_rig(servo.attrs).get("dish_diameter_mm", 85.0)) / 2.0,
         stop=stop,
-        n_holds=int(np.sum(np.asarray(servo.events.get("code", []), dtype=int) == int(Status.HOLD_STARTED))),
-        held_s=held_ticks / float(servo.attrs.get("rate_hz") or 30.0),
-        held_between_s=held_between / float(servo.attrs.get("rate_hz") or 30.0),
+        n_holds=n_holds,
+        held_s=held_s,
+        held_between_s=held_between / rate_hz,
         hold_spans_s=spans,
     )
 

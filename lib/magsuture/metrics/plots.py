@@ -22,6 +22,7 @@ from magsuture.metrics.control import ServoSeries
 from magsuture.metrics.localization import FrameErrors
 from magsuture.metrics.paper import paper_value
 from magsuture.metrics.report import HEADLINES, Report
+from magsuture.metrics.spans import true_runs
 
 __all__ = ["category_bars", "error_timeline", "servo_run_plot", "true_runs"]
 
@@ -36,13 +37,6 @@ def _save(fig: Figure, path: os.PathLike | str) -> Path:
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=110)
     return path
-
-
-def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """``[start, stop)`` index ranges of the True runs of a boolean array."""
-    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
-    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
 
 def category_bars(report: Report, path: os.PathLike | str, *, pose: str | None = None, metrics: Sequence[str] | None = None) -> Path:
@@ -230,7 +224,7 @@ def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_
     step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     for k, (a, b) in enumerate(true_runs(~np.isfinite(series.error_mm))):
         ax_err.axvspan(t[a] - step / 2, t[b - 1] + step / 2, color="#a0aec0", alpha=0.35, lw=0, label="no localization" if k == 0 else None)
-    for k, (a, b) in enumerate(getattr(series, "hold_spans_s", []) or []):
+    for k, (a, b) in enumerate(series.hold_spans_s):
         ax_err.axvspan(a - step / 2, b + step / 2, color="#dd6b20", alpha=0.3, lw=0)
         # A hold of a fraction of a second is narrower than a pixel on a 200 s axis: its start is marked too.
         ax_err.axvline(a, color="#dd6b20", lw=1.0, ls=":", label="hold (coils off)" if k == 0 else None)

@@ -19,7 +19,7 @@ import numpy as np
 from magsuture.formats.servo_log import ServoLog
 from magsuture.servo.safety import Status
 
-__all__ = ["TrackingSummary", "TimingSummary", "tracking_summary", "timing_summary", "status_names_of"]
+__all__ = ["TrackingSummary", "TimingSummary", "tracking_summary", "timing_summary", "status_names_of", "holds_of"]
 
 
 def _rms(x: np.ndarray) -> float:
@@ -91,6 +91,7 @@ def tracking_summary(log: ServoLog) -> TrackingSummary:
     for code in np.unique(status):
         counts[names.get(int(code), str(int(code)))] = int(np.sum(status == code))
     t = rows["t_s"][running]
+    holds, held_s = holds_of(log)
     finite_true = err_true[np.isfinite(err_true)]
     return TrackingSummary(
         ticks=int(running.sum()),
@@ -103,9 +104,17 @@ def tracking_summary(log: ServoLog) -> TrackingSummary:
         status_counts=counts,
         stop=names.get(int(status[-1]), str(int(status[-1]))) if len(status) else "none",
         acquisition_s=float(t[0] - rows["t_s"][0]) if len(t) else float("nan"),
-        holds=int(np.sum(np.asarray(log.events.get("code", []), dtype=int) == int(Status.HOLD_STARTED))),
-        held_s=float(np.count_nonzero(holding) / float(log.attrs.get("rate_hz") or 30.0)),
+        holds=holds,
+        held_s=held_s,
     )
+
+
+def holds_of(log: ServoLog) -> tuple[int, float]:
+    """Holds a run took instead of a stop (its ``hold_started`` events) and the time held (its ``holding`` rows), s."""
+    n = int(np.sum(np.asarray(log.events.get("code", []), dtype=int) == int(Status.HOLD_STARTED)))
+    status = log.log.get("status")
+    held_ticks = 0 if status is None else int(np.count_nonzero(status == int(Status.HOLDING)))
+    return n, held_ticks / float(log.attrs.get("rate_hz") or 30.0)
 
 
 def status_names_of(log: ServoLog) -> dict:
