@@ -182,10 +182,20 @@ def test_min_norm_currents_are_the_pseudo_inverse(r, th, v, w):
 def test_damped_least_squares_near_a_singular_pose():
     g = ph.motion_matrix(RIG, np.zeros(2), 0.3)
     singular = np.stack([g[0], g[0] * 1e-6 / HALF])  # rows (almost) parallel
-    i = ph.min_norm_currents(singular, [1e-3, 0.02])
+    v = np.array([1e-3, 0.02])
+    i = ph.min_norm_currents(singular, v)
     assert np.all(np.isfinite(i)) and np.abs(i).max() < 1e3
-    undamped = ph.min_norm_currents(singular, [1e-3, 0.02], damping=0.0)
-    assert np.abs(undamped).max() > 1e4
+    # Damping makes the answer a continuous function of the pose: rows a little less parallel
+    # (as the needle turns by a hair) change the currents by little. Without it the solve of a
+    # Gram matrix that is singular in exact arithmetic returns rounding noise (huge on one BLAS,
+    # zeros on another), so its value is not asserted, only that it cannot be an answer:
+    # no bounded current moves the needle along both parallel rows as asked.
+    for eps in (1e-12, 1e-9):
+        nearby = singular + np.array([[0.0, 0.0, 0.0, 0.0], [0.0, eps, -eps, 0.0]])[:, : singular.shape[1]]
+        assert np.abs(ph.min_norm_currents(nearby, v) - i).max() < 1e-3 * max(1.0, np.abs(i).max())
+    undamped = ph.min_norm_currents(singular, v, damping=0.0)
+    trusted = np.all(np.isfinite(undamped)) and np.abs(undamped).max() < 1e3
+    assert not (trusted and np.linalg.norm(singular @ undamped - v) < 1e-3)
     # batched input, and the well-conditioned rows keep the exact answer
     gs = np.stack([g, singular])
     both = ph.min_norm_currents(gs, np.array([[1e-3, 0.02]] * 2))
