@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import sys
 from pathlib import Path
 
@@ -22,10 +21,6 @@ def _open_browser(url: str) -> bool:
         return bool(webbrowser.get().open(url, new=2))
     except webbrowser.Error:
         return False
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
 
 
 def _summary_line(summary: dict[str, int]) -> str:
@@ -106,8 +101,7 @@ def command(video: str, dish_path: str | None, out: str | None, init: str | None
 
     annotator = start_annotator(video_path, out_path, dish=dish, init=init, category=category, port=port,
                                 force_unlock=force_unlock, jpeg_quality=jpeg_quality, cache_memory_mb=cache_mb)
-    # A polite kill (SIGTERM) ends like Ctrl-C: lock released, side file written.
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    # Any stop signal ends like Ctrl-C (magsuture_cli.main.install_stop_handlers): lock released, side file written.
     try:
         click.echo(annotator.url)
         echo_summary([f"annotating {video_path} -> {out_path} ({annotator.session.n_frames} frames); "
@@ -120,5 +114,4 @@ def command(video: str, dish_path: str | None, out: str | None, init: str | None
     finally:
         summary = annotator.session.summary()
         annotator.close()
-        signal.signal(signal.SIGTERM, previous)
     echo_summary([f"stopped; {out_path}: {_summary_line(summary)}"])

@@ -1,8 +1,9 @@
 """Root of the ``msx`` command: a click group that imports each subcommand only when it runs.
 
 Exit codes: 0 ok, 1 an error the user can fix (one line on stderr), 2 usage,
-130 interrupted. An unexpected error prints one line and the path of a file
-holding the full traceback.
+128 + the signal's number when a signal stopped it (130 Ctrl-C, 143 SIGTERM,
+129 SIGHUP, 131 SIGQUIT). An unexpected error prints one line and the path of
+a file holding the full traceback.
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ import traceback
 import click
 
 from magsuture import __version__
-from magsuture.errors import MsxError
+import errno
+
+from magsuture.errors import Interrupted, MsxError
 
 # name -> (module, one-line help). Only commands that work are listed.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -85,26 +88,55 @@ def _write_crash_log() -> str:
     return path
 
 
-def _terminate_as_interrupt(signum, frame) -> None:
-    # A service manager's or a scheduler's stop (SIGTERM) takes the same path as
-    # Ctrl-C: checkpoints are saved, streams closed, coils zeroed.
-    raise KeyboardInterrupt
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
+"""Signals that stop msx as Ctrl-C does: checkpoints saved, streams closed, coils zeroed."""
+
+# An OS error with one of these causes is the user's to fix (a path, a permission, a full disk).
+_USER_ERRNOS = {errno.ENOENT, errno.EACCES, errno.EPERM, errno.EISDIR, errno.ENOTDIR, errno.EROFS, errno.ENOSPC,
+                errno.EEXIST, errno.ENAMETOOLONG, errno.EDQUOT}
+
+
+def _raise_interrupted(signum, frame) -> None:
+    raise Interrupted(signum)
+
+
+def install_stop_handlers() -> None:
+    """Make every stop signal raise :class:`~magsuture.errors.Interrupted` (a ``KeyboardInterrupt``).
+
+    A terminal closing (SIGHUP), a service manager or scheduler (SIGTERM) and
+    Ctrl-\\ (SIGQUIT) would otherwise end the process at once, with the coils on
+    and files unclosed; this way each takes Ctrl-C's path and the stop names it.
+    """
+    import signal
+
+    for name in STOP_SIGNALS:
+        signum = getattr(signal, name, None)
+        if signum is None:  # not on this platform
+            continue
+        try:
+            signal.signal(signum, _raise_interrupted)
+        except ValueError:  # not the main thread (e.g. called from a test runner thread)
+            return
+
+
+def _os_error_line(exc: OSError) -> str:
+    where = exc.filename or ""
+    what = exc.strerror or str(exc)
+    return f"{where}: {what}" if where else what
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``msx`` console script; returns (and exits with) the exit code."""
-    import signal
-
-    try:
-        signal.signal(signal.SIGTERM, _terminate_as_interrupt)
-    except ValueError:  # not the main thread (e.g. called from a test runner thread)
-        pass
+    install_stop_handlers()
     try:
         cli.main(args=argv, prog_name="msx", standalone_mode=False)
         code = 0
     except click.exceptions.Abort:
         click.echo("msx: interrupted", err=True)
         code = 130
+    except Interrupted as exc:
+        click.echo(f"msx: interrupted ({exc.signal_name})", err=True)
+        code = exc.exit_code
     except KeyboardInterrupt:
         click.echo("msx: interrupted", err=True)
         code = 130
@@ -118,13 +150,23 @@ def main(argv: list[str] | None = None) -> int:
         code = 1
     except BrokenPipeError:
         code = 0
+    except OSError as exc:
+        if exc.errno not in _USER_ERRNOS:
+            code = _internal_error(exc)
+        else:
+            click.echo(f"msx: error: {_os_error_line(exc)}", err=True)
+            code = 1
     except Exception as exc:  # noqa: BLE001 - the last line of defence
-        path = _write_crash_log()
-        click.echo(f"msx: internal error: {exc.__class__.__name__}: {exc} (traceback in {path})", err=True)
-        code = 1
+        code = _internal_error(exc)
     if argv is None:
         sys.exit(code)
     return code
+
+
+def _internal_error(exc: BaseException) -> int:
+    path = _write_crash_log()
+    click.echo(f"msx: internal error: {exc.__class__.__name__}: {exc} (traceback in {path})", err=True)
+    return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

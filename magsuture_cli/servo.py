@@ -88,8 +88,6 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
     the needle found again near where it was lost, then the path goes on.
     Exits 1 on a safety stop.
     """
-    import signal
-
     import numpy as np
 
     from magsuture.control.controller import ControllerConfig, TipController
@@ -150,10 +148,8 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
             click.echo(f"\r t {info['t_s']:7.1f}/{info['duration_s']:.0f} s  tip error {info['tip_error_mm']:6.3f} mm  "
                        f"RMS {info['tip_rms_mm']:6.3f} mm  {info['rate_hz']:6.1f} ticks/s  {info['status']:<14}", nl=False, err=True)
 
-    def on_sigterm(signum, frame):  # a service manager's stop must zero the coils too
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    # Every stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT) reaches the loop as errors.Interrupted
+    # (magsuture_cli.main.install_stop_handlers): the loop zeroes the coils and logs the signal's name.
     try:
         result = run_servo(path, rig, source=cam, sensor=sensor, controller=controller, driver=drv, log_path=log_file,
                            safety=SafetyConfig(stale_timeout_s=stale_timeout_s, max_coast_mm=max_coast_mm if max_coast_mm > 0 else None,
@@ -171,7 +167,6 @@ def command(path_file, log_file, rig_name, sim, source, driver, driver_options, 
                            attrs=attrs, progress=progress,
                            occluders_mm=_occluders(path, cam, source) if tissue_occludes else None)
     finally:
-        signal.signal(signal.SIGTERM, previous)
         if live:
             click.echo("", err=True)
     click.echo(

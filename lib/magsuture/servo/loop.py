@@ -49,6 +49,7 @@ reason is an ``/events`` row; Ctrl-C and exceptions are re-raised afterwards.
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import json
 import logging
@@ -66,7 +67,7 @@ import yaml
 from magsuture.control.controller import TipController, predict_pose
 from magsuture.control.planning import start_pose
 from magsuture.control.reference import Reference
-from magsuture.errors import ConfigError, DeviceError
+from magsuture.errors import ConfigError, DeviceError, interruption_name
 from magsuture.formats.path import SuturePath, write_path
 from magsuture.formats.servo_log import ServoLogWriter
 from magsuture.frames import angle_difference
@@ -636,8 +637,9 @@ def run_servo(
                 stop = Stop(Status.TIME_LIMIT, f"time limit of {loop.max_seconds:g} s reached")
                 break
             k, _ = clock.next_tick(k)
-    except KeyboardInterrupt as exc:
-        stop = Stop(Status.INTERRUPTED, f"interrupted (Ctrl-C) during {stage}")
+    except KeyboardInterrupt as exc:  # Ctrl-C, or any stop signal the CLI turned into one (errors.Interrupted)
+        name = interruption_name(exc)
+        stop = Stop(Status.INTERRUPTED, f"interrupted ({name}{' (Ctrl-C)' if name == 'SIGINT' else ''}) during {stage}")
         pending = exc
     except Exception as exc:  # noqa: BLE001 - any failure must still zero the coils
         stop = Stop(Status.EXCEPTION, f"{type(exc).__name__} during {stage}: {exc}")
@@ -645,7 +647,8 @@ def run_servo(
     finally:
         if stop is None:  # e.g. SystemExit or GeneratorExit
             stop = Stop(Status.EXCEPTION, f"loop left during {stage}")
-        zeroed = _shutdown(guard, writer, stop, k, clock.now(k) if loop.realtime else t, last, event, safety)
+        with _stop_signals_deferred():
+            zeroed = _shutdown(guard, writer, stop, k, clock.now(k) if loop.realtime else t, last, event, safety)
         try:
             source.close()
         except Exception:  # noqa: BLE001 - closing a source must not mask the stop
@@ -677,6 +680,28 @@ def _measure_function(sensor: Any) -> Callable[[Any, float, Expectation | None],
     if takes_expect:
         return lambda frame, t, expect: sensor.measure(frame, t, expect=expect)
     return lambda frame, t, expect: sensor.measure(frame, t)
+
+
+@contextlib.contextmanager
+def _stop_signals_deferred():
+    """Hold back stop signals (a second Ctrl-C, a SIGTERM after a SIGHUP) while the coils are zeroed and logged.
+
+    A signal that arrives meanwhile is delivered when the block ends, after the
+    zeroing row and the stop event are written and the log is closed.
+    """
+    import signal
+    import threading
+
+    names = ("SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT")
+    signums = {getattr(signal, n) for n in names if hasattr(signal, n)}
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, signums)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _shutdown(
