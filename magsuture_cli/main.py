@@ -131,15 +131,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cli.main(args=argv, prog_name="msx", standalone_mode=False)
         code = 0
-    except click.exceptions.Abort:
-        click.echo("msx: interrupted", err=True)
-        code = 130
-    except Interrupted as exc:
-        click.echo(f"msx: interrupted ({exc.signal_name})", err=True)
-        code = exc.exit_code
-    except KeyboardInterrupt:
-        click.echo("msx: interrupted", err=True)
-        code = 130
+    except (click.exceptions.Abort, KeyboardInterrupt) as exc:
+        # click turns a KeyboardInterrupt inside a command into Abort, the signal kept as its cause.
+        cause = exc.__cause__ or exc.__context__ if isinstance(exc, click.exceptions.Abort) else exc
+        if isinstance(cause, Interrupted):
+            click.echo(f"msx: interrupted ({cause.signal_name})", err=True)
+            code = cause.exit_code
+        else:
+            click.echo("msx: interrupted", err=True)
+            code = 130
     except click.exceptions.Exit as exc:
         code = exc.exit_code
     except click.ClickException as exc:

@@ -692,8 +692,8 @@ def test_cli_help_import_export(tmp_path, video):
 
 def test_cli_serves_prints_the_url_and_stops_cleanly(tmp_path, video):
     out = tmp_path / "cli.labels.h5"
-    code = "import sys; from magsuture_cli.annotate import command; command(sys.argv[1:])"
-    proc = subprocess.Popen([sys.executable, "-c", code, str(video), "--out", str(out), "--no-browser"],
+    # Through the entry point a user runs: it turns SIGTERM into the stop Ctrl-C makes.
+    proc = subprocess.Popen([sys.executable, "-m", "magsuture_cli.main", "annotate", str(video), "--out", str(out), "--no-browser"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = proc.stdout.readline().strip()

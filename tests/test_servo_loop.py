@@ -424,7 +424,19 @@ def test_ctrl_c_zeroes_then_propagates(tmp_path):
         _run(tmp_path, sensor=_Raises(KeyboardInterrupt()))
     log = read_servo_log(tmp_path / "servo.h5")
     _assert_zeroed_last(log, Status.INTERRUPTED)
-    assert "interrupted (Ctrl-C)" in log.event_reasons[-1]
+    assert "interrupted by SIGINT (Ctrl-C) during localize" in log.event_reasons[-1]
+
+
+def test_a_stop_signal_is_named_in_the_stop(tmp_path):
+    import signal
+
+    from magsuture.errors import Interrupted
+
+    with pytest.raises(Interrupted):
+        _run(tmp_path, sensor=_Raises(Interrupted(signal.SIGHUP)))
+    log = read_servo_log(tmp_path / "servo.h5")
+    _assert_zeroed_last(log, Status.INTERRUPTED)
+    assert "interrupted by SIGHUP during localize" in log.event_reasons[-1]
 
 
 class _StillSource:

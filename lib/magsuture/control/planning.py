@@ -335,8 +335,12 @@ def check_path(
     length_mm = rig.needle_length_m / _MM
     body = predict_body(path, length_mm, sample_mm=cfg.sample_mm)
     controller = TipController(rig, controller_config)
+    # The dipole model holds inside the dish only (it is singular at a coil's centre); a sample
+    # beyond the rim is the workspace problem below, named by its waypoint, not a field to evaluate.
+    inside = np.linalg.norm(body.center_mm, axis=1) <= rig.dish_radius_m / _MM
     capacity = np.array(
-        [controller.max_tip_speed_mm_s(c, th, d) for c, th, d in zip(body.center_mm, body.theta, body.direction)]
+        [controller.max_tip_speed_mm_s(c, th, d) if ok else np.nan
+         for c, th, d, ok in zip(body.center_mm, body.theta, body.direction, inside)]
     )
     problems: list[PathProblem] = []
     seen: set[tuple[str, int]] = set()
@@ -362,7 +366,7 @@ def check_path(
             f"centre; the workspace ends at {radius:.1f} mm ({rig.dish_diameter_m / _MM:g} mm dish, {margin:g} mm margin)",
         ))
     need = cfg.speed_margin * path.speed_mm_s
-    for k in np.flatnonzero(capacity < need):
+    for k in np.flatnonzero(capacity < need):  # NaN (outside the dish) compares False
         i = int(body.waypoint[k])
         if ("speed", i) in seen:
             continue

@@ -639,7 +639,7 @@ def run_servo(
             k, _ = clock.next_tick(k)
     except KeyboardInterrupt as exc:  # Ctrl-C, or any stop signal the CLI turned into one (errors.Interrupted)
         name = interruption_name(exc)
-        stop = Stop(Status.INTERRUPTED, f"interrupted ({name}{' (Ctrl-C)' if name == 'SIGINT' else ''}) during {stage}")
+        stop = Stop(Status.INTERRUPTED, f"interrupted by {name}{' (Ctrl-C)' if name == 'SIGINT' else ''} during {stage}")
         pending = exc
     except Exception as exc:  # noqa: BLE001 - any failure must still zero the coils
         stop = Stop(Status.EXCEPTION, f"{type(exc).__name__} during {stage}: {exc}")
