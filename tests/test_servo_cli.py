@@ -69,7 +69,7 @@ def test_servo_sim_runs_and_ends_with_zero(tmp_path, short_path, capsys):
 
 def test_servo_refusals(tmp_path, short_path, capsys):
     log = str(tmp_path / "servo.h5")
-    assert msx_main.main(["servo", "--path", str(short_path), "--log", log, "--source", "video:x.mp4"]) == 1
+    assert msx_main.main(["servo", "--path", str(short_path), "--log", log, "--source", "video:x.mp4"]) == 2
     assert "the simulated plant moves only with --driver sim" in capsys.readouterr().err
     bad = tmp_path / "plant.yaml"
     bad.write_text("frictoin: false\n")
@@ -77,8 +77,8 @@ def test_servo_refusals(tmp_path, short_path, capsys):
     assert "frictoin" in capsys.readouterr().err
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer", "network", "--model", str(tmp_path / "nosuch")]) == 1
     assert "nosuch" in capsys.readouterr().err
-    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--friction-compensation", "-1"]) == 1
-    assert "friction_compensation must be >= 0; got -1.0" in capsys.readouterr().err
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--friction-compensation", "-1"]) == 2
+    assert "--friction-compensation" in capsys.readouterr().err
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--max-carry", "-1"]) == 2
     assert "--max-carry" in capsys.readouterr().err
 
@@ -147,3 +147,75 @@ def test_servo_localizer_config_reaches_the_network_localizer_and_bad_ones_are_r
     cfg.write_text("- 1\n- 2\n")
     assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", log, "--localizer", "network", "--localizer-config", str(cfg)]) == 1
     assert "expected a mapping of localizer options" in capsys.readouterr().err
+
+
+# -- #29: conflicting options, bad numbers, outputs that would destroy inputs, paths checked first --------
+
+@pytest.mark.parametrize("extra", [["--driver", "serial:/dev/nonexistent"], ["--driver", "banana"], ["--driver", "nosuch.module:Cls"],
+                                   ["--driver", "dry-run"], ["--source", "camera:0"], ["--source", "video:x.mp4"]])
+def test_sim_with_another_driver_or_source_is_a_usage_error(tmp_path, short_path, capsys, extra):
+    log = tmp_path / "servo.h5"
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), *extra]) == 2
+    assert f"cannot go with {extra[0]} {extra[1]}" in capsys.readouterr().err
+    assert not log.exists()
+    # Saying sim twice is no conflict.
+    assert msx_main.main(["servo", "--sim", "--driver", "sim", "--path", str(short_path), "--log", str(log), "--seconds", "0.2"]) == 0
+
+
+@pytest.mark.parametrize("option,value", [("--search-radius", "nan"), ("--rate", "1e9"), ("--rate", "nan"), ("--stale-timeout", "inf"),
+                                          ("--acquire-radius", "-1"), ("--dropout", "1"), ("--gain", "nan"), ("--seconds", "0"),
+                                          ("--record-every", "0"), ("--threads", "0")])
+def test_servo_refuses_numbers_that_would_switch_a_check_off(tmp_path, short_path, capsys, option, value):
+    log = tmp_path / "servo.h5"
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), option, value]) == 2
+    assert option in capsys.readouterr().err
+    assert not log.exists()
+
+
+def test_servo_never_writes_over_its_inputs_or_another_kind(tmp_path, short_path, capsys):
+    text = short_path.read_text()
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(short_path)]) == 1
+    assert "is also an input" in capsys.readouterr().err
+    link = tmp_path / "link.h5"
+    link.symlink_to(short_path)
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(link)]) == 1
+    assert "is also an input" in capsys.readouterr().err
+    other = tmp_path / "other.yaml"
+    assert msx_main.main(["plan-path", "waypoints", "0,0", "3,0", "--out", str(other)]) == 0
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(other)]) == 1
+    assert "holds a 'path' file" in capsys.readouterr().err
+    video = tmp_path / "raw.mp4"
+    video.write_bytes(b"not really a video, but a lab's recording all the same")
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(video)]) == 1
+    assert short_path.read_text() == text and video.read_bytes().startswith(b"not really")
+    log = tmp_path / "servo.h5"
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--seconds", "0.2"]) == 0
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(log), "--seconds", "0.2"]) == 0  # a rerun
+
+
+def test_servo_checks_a_hand_written_path_before_any_current_flows(tmp_path, short_path, capsys):
+    body = yaml.safe_load(short_path.read_text())
+    body["waypoints_mm"] = [[-10.0, 0.0], [500.0, 0.0]]
+    body["speed_mm_s"] = 1000.0
+    bad = tmp_path / "hand.yaml"
+    bad.write_text(yaml.safe_dump(body))
+    log = tmp_path / "servo.h5"
+    assert msx_main.main(["servo", "--sim", "--path", str(bad), "--log", str(log)]) == 1
+    err = capsys.readouterr().err
+    assert f"--path {bad}: the rig cannot follow this path" in err and "waypoint 1 (500.00, 0.00) mm" in err
+    assert not log.exists()  # refused before the log (and the coils) were opened
+
+
+def test_plan_path_refuses_margins_that_switch_its_checks_off(tmp_path, capsys):
+    out = tmp_path / "p.yaml"
+    for option, value in (("--margin", "nan"), ("--margin", "-100"), ("--speed-margin", "0"), ("--speed-margin", "nan"), ("--speed", "inf")):
+        assert msx_main.main(["plan-path", "waypoints", "0,0", "39,0", "--out", str(out), option, value]) == 2
+        assert option in capsys.readouterr().err
+    assert msx_main.main(["plan-path", "waypoints", "0,0", "nan,0", "--out", str(out)]) == 1
+    assert "finite" in capsys.readouterr().err
+    # Through a coil's centre (70 mm out, where the dipole field is singular): the waypoint is named.
+    assert msx_main.main(["plan-path", "waypoints", "0,0", "70,0", "--out", str(out), "--margin", "0"]) == 1
+    assert "waypoint 1 (70.00, 0.00) mm" in capsys.readouterr().err
+    assert msx_main.main(["plan-path", "running", "--passes", "100000", "--out", str(out)]) == 1
+    assert "the dish is 85 mm across" in capsys.readouterr().err
+    assert not out.exists()
