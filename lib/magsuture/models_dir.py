@@ -14,11 +14,15 @@ DEFAULT_MODEL_NAME = "msx-fast-sim"
 
 
 def models_root() -> Path:
-    """``$MSX_MODELS`` or the repository's ``models/`` folder."""
+    """``$MSX_MODELS``, or the shipped models: the repository's ``models/`` folder, installed with the package.
+
+    ``magsuture/data/models`` is a link to the repository's ``models/`` in a checkout (and an
+    editable install); a wheel copies what it links to, so ``pip install .`` ships the model too.
+    """
     env = os.environ.get("MSX_MODELS")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[2] / "models"
+    return Path(__file__).resolve().parent / "data" / "models"
 
 
 def resolve_model_dir(spec: str | os.PathLike | None) -> Path:
