@@ -94,6 +94,8 @@ def command(ctx, path_file, log_file, rig_name, sim, source, driver, driver_opti
     the needle found again near where it was lost, then the path goes on.
     Exits 1 on a safety stop.
     """
+    import time
+
     import numpy as np
 
     from magsuture.control.controller import ControllerConfig, TipController
@@ -104,7 +106,7 @@ def command(ctx, path_file, log_file, rig_name, sim, source, driver, driver_opti
     from magsuture.servo.loop import LoopConfig, run_servo
     from magsuture.servo.polarity import PolarityConfig
     from magsuture.servo.safety import SafetyConfig
-    from magsuture_cli._common import read_options_yaml, stderr_is_terminal
+    from magsuture_cli._common import progress_interval_s, read_options_yaml, stderr_is_terminal
     from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, plant_config_from, rig_file_text
 
     source, driver = _frames_and_coils(ctx, sim, source, driver)
@@ -151,11 +153,17 @@ def command(ctx, path_file, log_file, rig_name, sim, source, driver, driver_opti
 
         attrs["localizer_options"] = json.dumps(localizer_settings, sort_keys=True)
     live = stderr_is_terminal()
+    line_every_s = progress_interval_s()
+    last_line = [time.monotonic()]
 
     def progress(info: dict) -> None:
+        text = (f"t {info['t_s']:7.1f}/{info['duration_s']:.0f} s  tip error {info['tip_error_mm']:6.3f} mm  "
+                f"RMS {info['tip_rms_mm']:6.3f} mm  {info['rate_hz']:6.1f} ticks/s  {info['status']:<14}")
         if live:
-            click.echo(f"\r t {info['t_s']:7.1f}/{info['duration_s']:.0f} s  tip error {info['tip_error_mm']:6.3f} mm  "
-                       f"RMS {info['tip_rms_mm']:6.3f} mm  {info['rate_hz']:6.1f} ticks/s  {info['status']:<14}", nl=False, err=True)
+            click.echo("\r " + text, nl=False, err=True)
+        elif time.monotonic() - last_line[0] >= line_every_s:  # a log file or nohup: a line now and then
+            last_line[0] = time.monotonic()
+            click.echo("servo: " + text.rstrip(), err=True)
 
     # Every stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT) reaches the loop as errors.Interrupted
     # (magsuture_cli.main.install_stop_handlers): the loop zeroes the coils and logs the signal's name.
