@@ -223,6 +223,6 @@ def test_plan_path_refuses_margins_that_switch_its_checks_off(tmp_path, capsys):
 
 def test_servo_prints_progress_lines_when_stderr_is_no_terminal(tmp_path, short_path, capsys, monkeypatch):
     monkeypatch.setenv("MSX_PROGRESS_S", "0")
-    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(tmp_path / "s.h5"), "--seconds", "2"]) == 0
+    assert msx_main.main(["servo", "--sim", "--path", str(short_path), "--log", str(tmp_path / "s.h5"), "--seconds", "1.5", "--realtime"]) == 0
     lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("servo: t ")]
     assert lines and "tip error" in lines[-1] and "ticks/s" in lines[-1]
