@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from magsuture_cli._common import echo_summary, existing_path
+from magsuture_cli._common import Number, echo_summary, existing_path
 
 
 def _open_browser(url: str) -> bool:
@@ -21,6 +21,20 @@ def _open_browser(url: str) -> bool:
         return bool(webbrowser.get().open(url, new=2))
     except webbrowser.Error:
         return False
+
+
+def _check_export(path: str, option: str, inputs: list[Path | str | None]) -> None:
+    """Refuse an export over an input or over a file that is not a keypoint file an export wrote."""
+    from magsuture.annotate.exchange import is_keypoint_file
+    from magsuture.errors import InputError
+    from magsuture.formats.outputs import check_output, same_file
+
+    for inp in inputs:
+        if inp is not None and same_file(path, inp):
+            raise InputError(f"{option} {path}: is also an input of this command ({inp}); choose another output")
+    if Path(path).is_file() and is_keypoint_file(path):
+        return  # an earlier export: a rerun replaces it
+    check_output(path, "keypoints", inputs, option=option)
 
 
 def _summary_line(summary: dict[str, int]) -> str:
@@ -37,7 +51,7 @@ def _summary_line(summary: dict[str, int]) -> str:
               help="Labels file, resumed when it exists [default: VIDEO stem + .labels.h5].")
 @click.option("--init", "init", type=existing_path(), default=None,
               help="poses.h5 from msx localize-video: pre-fill unlabelled frames and list the model's unsure frames first.")
-@click.option("--port", type=click.IntRange(0, 65535), default=0, help="Port on 127.0.0.1; 0 picks a free one.")
+@click.option("--port", type=Number(0, 65535, integer=True), default=0, help="Port on 127.0.0.1; 0 picks a free one.")
 @click.option("--no-browser", is_flag=True, help="Only print the URL; do not open a browser.")
 @click.option("--import", "import_path", type=existing_path(), default=None,
               help="Make --out from a keypoint CSV (frame,tail_u,tail_v,tip_u,tip_v[,tip_visible,tail_visible]) "
@@ -50,8 +64,8 @@ def _summary_line(summary: dict[str, int]) -> str:
 @click.option("--category", type=click.Choice(["A", "B", "C", "D"], case_sensitive=False), default=None, metavar="A|B|C|D",
               help="The video's category (A no/low blood, B heavy blood, C tissue, D blood and tissue).")
 @click.option("--force-unlock", is_flag=True, help="Break another annotator's lock on --out (only when it is gone).")
-@click.option("--jpeg-quality", type=click.IntRange(1, 100), default=90, help="JPEG quality of the cached frames.")
-@click.option("--cache-mb", type=click.FloatRange(min=0), default=512.0,
+@click.option("--jpeg-quality", type=Number(1, 100, integer=True), default=90, help="JPEG quality of the cached frames.")
+@click.option("--cache-mb", type=Number(0, 2**20), default=512.0,
               help="Frame cache kept in memory, MiB; the rest goes to a temporary file.")
 def command(video: str, dish_path: str | None, out: str | None, init: str | None, port: int, no_browser: bool,
             import_path: str | None, interpolate: bool, export_csv: str | None, export_json: str | None,
@@ -66,6 +80,7 @@ def command(video: str, dish_path: str | None, out: str | None, init: str | None
     from magsuture.annotate import export_labels, import_labels, start_annotator
     from magsuture.formats.dish import read_dish
     from magsuture.formats.labels import ORIGIN
+    from magsuture.formats.outputs import check_output, same_file
 
     video_path = Path(video)
     out_path = Path(out) if out else video_path.with_name(video_path.stem + ".labels.h5")
@@ -76,6 +91,19 @@ def command(video: str, dish_path: str | None, out: str | None, init: str | None
         raise click.UsageError("--init only goes with the annotation page, not with --import or --export-*")
     if interpolate and not import_path:
         raise click.UsageError("--interpolate goes with --import")
+    if export_csv and export_json and same_file(export_csv, export_json):
+        raise click.UsageError("--export-csv and --export-json name the same file; give two names")
+
+    default_dish = video_path.with_name(video_path.stem + ".dish.yaml")
+    dish_file = Path(dish_path) if dish_path else (default_dish if default_dish.is_file() else None)
+    # Outputs never destroy inputs: checked before any work starts.
+    inputs = [video_path, dish_file, import_path, init]
+    if exporting:
+        for option, target in (("--export-csv", export_csv), ("--export-json", export_json)):
+            if target:
+                _check_export(target, option, [*inputs, out_path])
+    else:
+        check_output(out_path, "labels", inputs, option="--out")
 
     if exporting:
         labels = export_labels(out_path, csv_path=export_csv, json_path=export_json)
@@ -83,19 +111,15 @@ def command(video: str, dish_path: str | None, out: str | None, init: str | None
         echo_summary([f"wrote {n} labelled frames of {out_path} to " + " and ".join(p for p in (export_csv, export_json) if p)])
         return
 
-    default_dish = video_path.with_name(video_path.stem + ".dish.yaml")
-    dish = None
-    if dish_path:
-        dish = read_dish(dish_path)
-    elif default_dish.is_file():
-        dish = read_dish(default_dish)
-        echo_summary([f"using the dish calibration {default_dish}"])
+    dish = read_dish(dish_file) if dish_file is not None else None
+    # Said once the work has started, so that a refusal stays one line.
+    found_dish = [f"using the dish calibration {default_dish}"] if dish is not None and not dish_path else []
 
     if import_path:
         labels = import_labels(video_path, import_path, out_path, category=category, dish=dish,
                                interpolate=interpolate, force_unlock=force_unlock)
         n_imported = int((labels.origin == ORIGIN["imported"]).sum())
-        echo_summary([f"wrote {out_path}: {labels.n_frames} frames, {n_imported} imported"
+        echo_summary(found_dish + [f"wrote {out_path}: {labels.n_frames} frames, {n_imported} imported"
                       + (f", category {labels.category}" if labels.category else "")])
         return
 
@@ -104,7 +128,7 @@ def command(video: str, dish_path: str | None, out: str | None, init: str | None
     # Any stop signal ends like Ctrl-C (magsuture_cli.main.install_stop_handlers): lock released, side file written.
     try:
         click.echo(annotator.url)
-        echo_summary([f"annotating {video_path} -> {out_path} ({annotator.session.n_frames} frames); "
+        echo_summary(found_dish + [f"annotating {video_path} -> {out_path} ({annotator.session.n_frames} frames); "
                       "every edit is saved at once; Ctrl-C stops"])
         if not no_browser and not _open_browser(annotator.url):
             echo_summary(["no browser opened: open the URL above"])

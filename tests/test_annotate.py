@@ -478,7 +478,14 @@ def test_import_labels_file(tmp_path, video):
     assert M.origin[0] == ORIGIN["imported"] and M.origin[5] == ORIGIN["interpolated"] and not M.present[11]
     np.testing.assert_allclose(M.tip_px[5], planted(5)[1], atol=1e-9)
     assert L.n_frames == M.n_frames
-    with pytest.raises(InputError, match="exists already"):
+    import_labels(video, csv_path, out)  # an import over an import is a rerun: replaced
+    assert read_labels(out).origin[5] == ORIGIN["unlabelled"]
+    s = open_session(out, video=str(video), n_frames=N_FRAMES, fps=10.0, frame_size=(W, H))
+    try:
+        s.label(4, [5, 5], [60, 5])  # a hand label: an import may no longer replace the file
+    finally:
+        s.close()
+    with pytest.raises(InputError, match="1 frame labelled by hand"):
         import_labels(video, csv_path, out)
     csv_path.write_text("frame,tail_u,tail_v,tip_u,tip_v\n12,1,2,3,4\n")
     with pytest.raises(InputError, match="outside the video"):

@@ -23,7 +23,7 @@ from magsuture.formats.common import atomic_path
 from magsuture.formats.dataset import DatasetWriter
 from magsuture.formats.labels import CATEGORIES, VideoLabels, read_labels
 from magsuture.localize.preprocess import Preprocessor
-from magsuture.masks import label_bits, needle_mask
+from magsuture.masks import label_bits, needle_mask, uncertain_mask_frames
 from magsuture.video import VideoFileSource
 
 __all__ = ["BuildConfig", "BuildSummary", "resolve_video", "frame_stride", "build_dataset", "draw_sample_preview"]
@@ -122,7 +122,7 @@ def build_dataset(
     total = 0
     for p, labels, _ in jobs:
         stride = frame_stride(labels.fps, config.fps)
-        total += int(np.sum(labels.labelled[::stride]))
+        total += int(np.sum((labels.labelled & ~uncertain_mask_frames(labels))[::stride]))
     if progress:
         progress(0, total=total)
     with atomic_path(out) as tmp:
@@ -148,6 +148,7 @@ def _add_video(writer: DatasetWriter, path: Path, labels: VideoLabels, video: Pa
         summary.skipped.append(msg)
         return
     n_seen = 0
+    uncertain, n_uncertain = uncertain_mask_frames(labels), 0  # a hidden end no tissue polygon covers
     with source:
         for frame in source:
             n_seen = frame.index + 1
@@ -155,6 +156,9 @@ def _add_video(writer: DatasetWriter, path: Path, labels: VideoLabels, video: Pa
             if i >= labels.n_frames:
                 break
             if i % stride or not labels.labelled[i]:
+                continue
+            if uncertain[i]:
+                n_uncertain += 1
                 continue
             reason = _check_pose(labels, i, path)
             if reason:
@@ -178,6 +182,11 @@ def _add_video(writer: DatasetWriter, path: Path, labels: VideoLabels, video: Pa
         msg = f"{path}: labels cover {labels.n_frames} frames but {video} decodes {n_seen}"
         if not config.skip_bad:
             raise InputError(msg)
+        log.warning(msg)
+        summary.skipped.append(msg)
+    if n_uncertain:
+        msg = (f"{path}: {n_uncertain} frames left out: an end is marked hidden but no tissue polygon lies over it, "
+               "so the mask would cover hidden needle (draw the tissue in msx annotate)")
         log.warning(msg)
         summary.skipped.append(msg)
     summary.videos += 1

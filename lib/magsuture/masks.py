@@ -4,9 +4,18 @@ A label gives the needle's centre and heading; the mask is the needle's
 rectangle (full length, known width) drawn in the network's input frame, minus
 the labelled tissue regions, as in the paper: the masks are rectangles
 extrapolated from the pose, not pixel-perfect outlines.
+
+An end marked hidden (``tip_visible`` or ``tail_visible`` false) is hidden by
+tissue, and the tissue polygons are what takes the hidden part out of the
+rectangle. Where no tissue polygon of the frame lies over a hidden end, the
+labels do not say how much of the needle the tissue hides, and the rectangle
+would cover needle nobody can see: such a frame's mask is uncertain
+(:func:`uncertain_mask_frames`), and ``msx build-masks`` leaves the frame out.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -14,7 +23,10 @@ import numpy as np
 from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, direction_bits, needle_endpoints
 from magsuture.localize.preprocess import NetGeometry
 
-__all__ = ["needle_polygon_mm", "needle_mask", "label_bits"]
+if TYPE_CHECKING:
+    from magsuture.formats.labels import VideoLabels
+
+__all__ = ["needle_polygon_mm", "needle_mask", "label_bits", "uncertain_mask_frames"]
 
 _SHIFT = 4  # cv2 fixed-point bits: 1/16 pixel vertex precision
 
@@ -78,3 +90,35 @@ def label_bits(theta: float, tip_visible: bool, tail_visible: bool, present: boo
         return np.zeros(4, np.uint8)
     up, left = direction_bits(theta)
     return np.array([up, left, tip_visible, tail_visible], dtype=np.uint8)
+
+
+def _covered(point: np.ndarray, polygons: list[np.ndarray], reach_px: float) -> bool:
+    """Whether ``point`` lies inside one of ``polygons`` or within ``reach_px`` of its edge."""
+    p = (float(point[0]), float(point[1]))
+    for poly in polygons:
+        contour = np.asarray(poly, np.float32).reshape(-1, 1, 2)
+        if cv2.pointPolygonTest(contour, p, True) >= -reach_px:
+            return True
+    return False
+
+
+def uncertain_mask_frames(labels: "VideoLabels") -> np.ndarray:
+    """(N,) bool: frames whose mask would cover a hidden part of the needle.
+
+    A frame is uncertain when its needle is present, an end is marked hidden,
+    and no tissue polygon that applies to the frame lies over that end (the end
+    inside it, or within one needle width of its edge: an end counts as hidden
+    when tissue touches it, as :mod:`magsuture.sim.render` decides). The needle
+    width in pixels comes from the label itself: its length in pixels times
+    ``needle_diameter_mm / needle_length_mm``.
+    """
+    out = np.zeros(labels.n_frames, bool)
+    hidden = labels.present & ~(labels.tip_visible & labels.tail_visible)
+    ratio = labels.needle_diameter_mm / labels.needle_length_mm
+    for i in np.flatnonzero(hidden):
+        polygons = labels.tissue_at(int(i))
+        width_px = float(np.hypot(*(labels.tip_px[i] - labels.tail_px[i]))) * ratio
+        ends = [p for p, visible in ((labels.tip_px[i], labels.tip_visible[i]), (labels.tail_px[i], labels.tail_visible[i]))
+                if not visible]
+        out[i] = not all(_covered(p, polygons, width_px) for p in ends)
+    return out

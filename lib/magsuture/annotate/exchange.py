@@ -60,6 +60,7 @@ __all__ = [
     "apply_keypoints",
     "write_keypoints_csv",
     "write_keypoints_json",
+    "is_keypoint_file",
 ]
 
 CSV_COLUMNS = ("frame", "tail_u", "tail_v", "tip_u", "tip_v")
@@ -312,9 +313,15 @@ def apply_keypoints(labels: VideoLabels, rows: Sequence[KeypointRow], *, source:
     InputError
         A frame index outside the video.
     """
+    w, h = labels.frame_size
+    reach = (10.0 * w if w > 0 else 1e5, 10.0 * h if h > 0 else 1e5)  # as the annotator's page (session.COORDINATE_REACH)
     for r in rows:
         if not 0 <= r.frame < labels.n_frames:
             raise InputError(f"{source}: frame {r.frame} lies outside the video's {labels.n_frames} frames (0..{labels.n_frames - 1})")
+        for name, p in (("tail", r.tail_px), ("tip", r.tip_px)):
+            if p is not None and (abs(p[0]) > reach[0] or abs(p[1]) > reach[1]):
+                raise InputError(f"{source}: frame {r.frame}: {name} ({p[0]:g}, {p[1]:g}) lies beyond 10 times the "
+                                 f"{w}x{h} image; expected pixel coordinates of the video's frames")
     for r in rows:
         labels.set_frame(
             r.frame,
@@ -365,3 +372,26 @@ def write_keypoints_json(path: os.PathLike | str, labels: VideoLabels) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(body, indent=1) + "\n", encoding="utf-8")
     return Path(path)
+
+
+def is_keypoint_file(path: os.PathLike | str) -> bool:
+    """Whether ``path`` holds what :func:`write_keypoints_csv` or :func:`write_keypoints_json` writes.
+
+    Used to let an export replace an earlier export (these files carry no
+    ``msx_format`` stamp) and nothing else.
+    """
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".csv":
+            with open(path, newline="", encoding="utf-8-sig") as f:
+                header = [h.strip() for h in next(csv.reader(f), [])]
+            return tuple(header[: len(CSV_COLUMNS)]) == CSV_COLUMNS and all(
+                h in CSV_COLUMNS + CSV_OPTIONAL_COLUMNS for h in header)
+        if path.suffix.lower() == ".json":
+            if path.stat().st_size > 2**30:
+                return False
+            data = json.loads(path.read_text(encoding="utf-8-sig"))
+            return isinstance(data, dict) and isinstance(data.get("frames"), list) and "video" in data
+    except (OSError, ValueError, UnicodeDecodeError, csv.Error):
+        return False
+    return False

@@ -6,6 +6,13 @@ A lock left by a process that no longer runs on this host is stale and taken
 over with a warning; a lock held by a live process, or by any process on
 another host (whose liveness cannot be checked from here), is refused with a
 message that says who holds it and how to break it (``--force-unlock``).
+
+A labels file has one lock whatever name reaches it: the lock is named after the
+file's resolved path (a symbolic link locks its target), and it records the
+file's device and inode, so that a lock beside another name of the same file (a
+hard link in the same folder) refuses too. Hard links in other folders are not
+found (no lock is looked for there); each save writes a new file, which splits
+such links, and the annotator warns when the file has several.
 """
 
 from __future__ import annotations
@@ -32,9 +39,18 @@ class LockHeldError(InputError):
 
 
 def lock_path_for(labels_path: os.PathLike | str) -> Path:
-    """The lock file that guards ``labels_path``: the same name plus ``.lock``."""
-    p = Path(labels_path)
+    """The lock file that guards ``labels_path``: its resolved path (links followed) plus ``.lock``."""
+    p = Path(os.path.realpath(labels_path))
     return p.with_name(p.name + ".lock")
+
+
+def _inode(path: Path) -> list[int] | None:
+    """``[device, inode]`` of an existing file, None when it does not exist (yet)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return [int(st.st_dev), int(st.st_ino)]
 
 
 def pid_alive(pid: int) -> bool:
@@ -75,7 +91,7 @@ class LabelsLock:
     """
 
     def __init__(self, labels_path: os.PathLike | str, *, force: bool = False) -> None:
-        self.labels_path = Path(labels_path)
+        self.labels_path = Path(os.path.realpath(labels_path))
         self.path = lock_path_for(labels_path)
         self.force = force
         self.acquired = False
@@ -105,6 +121,7 @@ class LabelsLock:
                 self._handle_existing()
                 continue
             self._token = f"{os.getpid()}-{time.time_ns()}"
+            inode = _inode(self.labels_path)
             info = {
                 "pid": os.getpid(),
                 "host": socket.gethostname(),
@@ -113,23 +130,33 @@ class LabelsLock:
                 "command": command_line(),
                 "token": self._token,
                 "labels": str(self.labels_path),
+                "inode": inode,
             }
             with os.fdopen(fd, "w", encoding="utf-8") as f:
                 json.dump(info, f)
             self.acquired = True
+            if inode is not None:
+                try:
+                    self._check_other_names(inode)
+                except BaseException:
+                    self.release()
+                    raise
             return self
         raise LockHeldError(f"{self.path}: could not take the lock (another annotator keeps re-creating it)")
+
+    def _stale(self, info: dict[str, Any]) -> bool:
+        """Whether a lock's holder is known to be gone: a process of this host that no longer runs."""
+        pid = info.get("pid")
+        return bool(info) and info.get("host") == socket.gethostname() and isinstance(pid, int) and not pid_alive(pid)
 
     def _handle_existing(self) -> None:
         info = self.read()
         if info is None:
             return  # removed meanwhile: try again
         holder = self.describe_holder(info) if info else "an unknown process (the lock file is unreadable)"
-        same_host = info.get("host") == socket.gethostname()
-        pid = info.get("pid")
         if self.force:
             log.warning("%s: breaking the lock held by %s (--force-unlock)", self.path, holder)
-        elif info and same_host and isinstance(pid, int) and not pid_alive(pid):
+        elif self._stale(info):
             log.warning("%s: taking over a stale lock of %s, which no longer runs", self.path, holder)
         else:
             raise LockHeldError(
@@ -141,6 +168,42 @@ class LabelsLock:
             self.path.unlink()
         except FileNotFoundError:
             pass
+
+    def _check_other_names(self, inode: list[int]) -> None:
+        """Refuse when a lock beside another name of the same file (a hard link) is held.
+
+        Only the labels file's own folder is searched: a lock lives beside the
+        name it guards. A lock whose holder is gone is ignored; ``force`` breaks
+        a live one, as for this name's own lock.
+        """
+        for other in sorted(self.path.parent.glob("*.lock")):
+            if other == self.path:
+                continue
+            try:
+                info = json.loads(other.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                continue  # not a lock of ours, or unreadable: it names no inode
+            if not isinstance(info, dict) or info.get("inode") != inode or self._stale(info):
+                continue
+            holder = self.describe_holder(info)
+            if not self.force:
+                raise LockHeldError(
+                    f"{self.labels_path}: is the same file as {info.get('labels', other)} (a hard link), which is being "
+                    f"edited by {holder} (lock file {other}); close that annotator first, or, if it is gone, "
+                    "re-run with --force-unlock"
+                )
+            log.warning("%s: breaking the lock of the same file held by %s (--force-unlock)", other, holder)
+            try:
+                other.unlink()
+            except FileNotFoundError:
+                pass
+        try:
+            links = self.labels_path.stat().st_nlink
+        except OSError:
+            return
+        if links > 1:
+            log.warning("%s: has %d hard links; each save writes a new file under this name, so the other names "
+                        "keep the labels as they are now", self.labels_path, links)
 
     def owned(self) -> bool:
         """Whether the lock file on disk is still this object's (nobody broke it)."""

@@ -25,8 +25,12 @@ is this server (no DNS rebinding); edits must be JSON POSTs from its own page
 =========================  =====================================================
 
 Every POST answers ``{"ok": true, "changed": {i: ROW}, ...}`` once the edit is
-on disk, 400 ``{"error"}`` for a bad request, 409 ``{"error"}`` when the file
-may not be written (:class:`ConflictError`).
+on disk, 400 ``{"error"}`` for a bad request (a malformed ``Content-Length``, a
+frame that is not an integer inside the video, a coordinate that is not finite
+or lies beyond :data:`~magsuture.annotate.session.COORDINATE_REACH` image sizes,
+a flag that is not true/false), 411 for a body without a length, 413 for a body
+over :data:`MAX_BODY_BYTES` (not read), 409 ``{"error"}`` when the file may not
+be written (:class:`ConflictError`).
 """
 
 from __future__ import annotations
@@ -45,9 +49,9 @@ from typing import Any
 from magsuture.errors import InputError
 from magsuture.formats.labels import CATEGORIES, ORIGIN
 from magsuture.annotate.frame_cache import FrameCache
-from magsuture.annotate.session import ROW_FIELDS, AnnotationSession, ConflictError
+from magsuture.annotate.session import ROW_FIELDS, AnnotationSession, ConflictError, as_flag
 
-__all__ = ["AnnotationServer", "HOST", "CATEGORY_NAMES", "page_html"]
+__all__ = ["AnnotationServer", "HOST", "CATEGORY_NAMES", "MAX_BODY_BYTES", "page_html"]
 
 log = logging.getLogger(__name__)
 HOST = "127.0.0.1"
@@ -59,6 +63,9 @@ CATEGORY_NAMES = dict(zip(CATEGORIES, (
 )))
 """Paper Sec. V-B, shown beside the category selector."""
 _FRAME_RE = re.compile(r"^/api/frame/(\d+)\.jpg$")
+MAX_BODY_BYTES = 4 * 2**20
+"""Largest request body read: an edit is a few hundred bytes, a big tissue polygon a few kB."""
+_DIGITS = re.compile(r"^[0-9]{1,19}$")
 
 
 def page_html() -> bytes:
@@ -188,14 +195,14 @@ class AnnotationServer:
         changed: list[int] = []
         extra: dict[str, Any] = {}
         if op == "label":
-            changed = s.label(body.get("frame"), body.get("tail"), body.get("tip"), snap=bool(body.get("snap", False)),
-                              tip_visible=bool(body.get("tip_visible", True)), tail_visible=bool(body.get("tail_visible", True)))
+            changed = s.label(body.get("frame"), body.get("tail"), body.get("tip"), snap=as_flag("snap", body.get("snap", False)),
+                              tip_visible=body.get("tip_visible", True), tail_visible=body.get("tail_visible", True))
         elif op == "absent":
             changed = s.mark_absent(body.get("frame"))
         elif op == "clear":
             changed = s.clear(body.get("frame"))
         elif op == "keyframe":
-            changed = s.set_keyframe(body.get("frame"), bool(body.get("keyframe", True)))
+            changed = s.set_keyframe(body.get("frame"), as_flag("keyframe", body.get("keyframe", True)))
         elif op == "visibility":
             changed = s.set_visibility(body.get("frame"), tip_visible=body.get("tip_visible"), tail_visible=body.get("tail_visible"))
         elif op == "category":
@@ -227,6 +234,7 @@ class AnnotationServer:
 class _Handler(BaseHTTPRequestHandler):
     server: _HTTPServer
     protocol_version = "HTTP/1.1"
+    timeout = 60  # seconds a connection may idle (a body announced but never sent cannot hold a thread forever)
 
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
         log.debug("%s %s", self.address_string(), format % args)
@@ -289,19 +297,45 @@ class _Handler(BaseHTTPRequestHandler):
             return
         self._send(HTTPStatus.OK, data, "image/jpeg", {"Cache-Control": "private, max-age=86400, immutable"})
 
+    def _refuse_body(self, status: int, message: str) -> None:
+        # The body stays unread, so the connection cannot carry another request.
+        self.close_connection = True
+        self._json(status, {"error": message})
+
+    def _body_length(self) -> int | None:
+        """The request's Content-Length when it is sane; else answers 400/411/413 and returns None."""
+        if "chunked" in (self.headers.get("Transfer-Encoding") or "").lower():
+            self._refuse_body(HTTPStatus.LENGTH_REQUIRED, "send the edit with a Content-Length, not chunked")
+            return None
+        values = self.headers.get_all("Content-Length") or []
+        if not values:
+            return 0
+        text = values[0].strip()
+        if len(set(v.strip() for v in values)) > 1 or not _DIGITS.match(text):
+            self._refuse_body(HTTPStatus.BAD_REQUEST, f"malformed Content-Length {values[0][:40]!r}; expected a number of bytes")
+            return None
+        length = int(text)
+        if length > MAX_BODY_BYTES:
+            self._refuse_body(HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+                              f"request body too large: {length} bytes; an edit is at most {MAX_BODY_BYTES} bytes")
+            return None
+        return length
+
     def do_POST(self) -> None:  # noqa: N802 - http.server's name
         if not self._host_ok():
             return
         app = self.server.app
         origin = self.headers.get("Origin")
         if origin is not None and origin not in (f"http://{HOST}:{app.port}", f"http://localhost:{app.port}"):
-            self._json(HTTPStatus.FORBIDDEN, {"error": f"edits come only from the annotator's own page, not {origin}"})
+            self._refuse_body(HTTPStatus.FORBIDDEN, f"edits come only from the annotator's own page, not {origin}")
             return
         if not (self.headers.get("Content-Type") or "").startswith("application/json"):
-            self._json(HTTPStatus.UNSUPPORTED_MEDIA_TYPE, {"error": "send the edit as application/json"})
+            self._refuse_body(HTTPStatus.UNSUPPORTED_MEDIA_TYPE, "send the edit as application/json")
+            return
+        length = self._body_length()
+        if length is None:
             return
         try:
-            length = int(self.headers.get("Content-Length") or 0)
             body = json.loads(self.rfile.read(length) or b"{}") if length else {}
             if not isinstance(body, dict):
                 raise InputError("the request body must be a JSON object")

@@ -12,6 +12,12 @@ Rules the session keeps (:func:`magsuture.annotate.resume.open_session` makes on
   save the session checks that it still holds the lock and that nobody replaced
   the file since its last write; otherwise it refuses with :class:`ConflictError`
   rather than overwrite someone else's work.
+* Opening a file writes nothing (:func:`~magsuture.annotate.resume.open_session`
+  saves at once only a new file or a change asked for on the command line);
+  the first edit saves the whole file, re-interpolated.
+* Every frame index must be an integer inside the video, every coordinate
+  finite and within :data:`COORDINATE_REACH` image sizes; anything else is an
+  :class:`InputError` (400 from the server), and nothing is saved.
 * Where the person is (the current frame) and the model's unsureness scores are
   kept in a small side file, ``LABELS.h5.session.json``, so a restart resumes
   where the person left off.
@@ -20,6 +26,7 @@ Rules the session keeps (:func:`magsuture.annotate.resume.open_session` makes on
 from __future__ import annotations
 
 import logging
+import math
 import os
 import threading
 from collections.abc import Callable, Sequence
@@ -35,7 +42,7 @@ from magsuture.annotate.lock import LabelsLock
 from magsuture.annotate.refine import UnsureConfig, review_order
 from magsuture.annotate.sidecar import sidecar_path_for, write_sidecar
 
-__all__ = ["ConflictError", "AnnotationSession", "ROW_FIELDS", "WHOLE_VIDEO"]
+__all__ = ["ConflictError", "AnnotationSession", "ROW_FIELDS", "WHOLE_VIDEO", "COORDINATE_REACH", "as_integer", "as_flag"]
 
 log = logging.getLogger(__name__)
 
@@ -69,13 +76,54 @@ def _changed_rows(a: VideoLabels, b: VideoLabels) -> np.ndarray:
     return changed
 
 
-def _check_point(name: str, value: Any) -> np.ndarray:
+COORDINATE_REACH = 10.0
+"""Pixel coordinates are accepted within this many image sizes of the origin (|u| <= 10 * width, |v| <= 10 * height).
+
+Ends may lie outside the image (a needle half out of view), but not arbitrarily
+far: a coordinate like 1e308 is a mistake, and would overflow every later sum.
+"""
+
+
+def as_integer(name: str, value: Any) -> int:
+    """``value`` as an int when it is a whole number (an int, or a float like 3.0); else InputError.
+
+    Strings, booleans and fractions are refused: a request's frame ``1.5`` or
+    ``"2"`` is a broken client, not a frame.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name} is {value!r}; expected an integer")
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer():
+        return int(value)
+    raise InputError(f"{name} is {value!r}; expected an integer")
+
+
+def as_flag(name: str, value: Any) -> bool:
+    """``value`` as a bool when it is one (true/false, or 0/1); else InputError."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)) and value in (0, 1):
+        return bool(value)
+    raise InputError(f"{name} is {value!r}; expected true or false")
+
+
+def _reach(frame_size: tuple[int, int]) -> np.ndarray:
+    w, h = (int(x) for x in frame_size)
+    return COORDINATE_REACH * np.array([w if w > 0 else 10_000, h if h > 0 else 10_000], float)
+
+
+def _check_point(name: str, value: Any, frame_size: tuple[int, int]) -> np.ndarray:
     try:
         p = np.asarray(value, float).reshape(2)
     except (TypeError, ValueError):
         raise InputError(f"{name} is {value!r}; expected [u, v] in pixels") from None
     if not np.isfinite(p).all():
         raise InputError(f"{name} is {value!r}; expected finite pixel coordinates")
+    reach = _reach(frame_size)
+    if (np.abs(p) > reach).any():
+        raise InputError(f"{name} is {p.tolist()}; expected a point within {COORDINATE_REACH:g} times the image "
+                         f"({frame_size[0]}x{frame_size[1]} px) of its corner, |u| <= {reach[0]:g}, |v| <= {reach[1]:g}")
     return p
 
 
@@ -114,7 +162,8 @@ class AnnotationSession:
         unsure_config: UnsureConfig = UnsureConfig(),
     ) -> None:
         self.labels = labels
-        self.path = Path(path)
+        # The resolved file: a save through a symbolic link must replace its target, not the link.
+        self.path = Path(os.path.realpath(path))
         self.sidecar_path = sidecar_path_for(self.path)
         self.lock = lock
         self.unsure = None if unsure is None else np.asarray(unsure, float).copy()
@@ -125,6 +174,7 @@ class AnnotationSession:
         self._undo: list[VideoLabels] = []
         self._redo: list[VideoLabels] = []
         self._signature: tuple[int, int, int] | None = _file_signature(self.path)
+        self._opened_at = self.current_frame
         self._mutex = threading.RLock()
 
     @property
@@ -147,10 +197,7 @@ class AnnotationSession:
         return float(np.median(label_lengths_px(self.labels)[manual]))
 
     def _frame(self, frame: Any) -> int:
-        try:
-            i = int(frame)
-        except (TypeError, ValueError):
-            raise InputError(f"frame is {frame!r}; expected an integer") from None
+        i = as_integer("frame", frame)
         if not 0 <= i < self.n_frames:
             raise InputError(f"frame {i} lies outside the video's {self.n_frames} frames (0..{self.n_frames - 1})")
         return i
@@ -204,8 +251,9 @@ class AnnotationSession:
         clicked direction (:func:`snap_to_length`).
         """
         i = self._frame(frame)
-        tail = _check_point("tail", tail_px)
-        tip = _check_point("tip", tip_px)
+        tail = _check_point("tail", tail_px, self.labels.frame_size)
+        tip = _check_point("tip", tip_px, self.labels.frame_size)
+        tip_visible, tail_visible = as_flag("tip_visible", tip_visible), as_flag("tail_visible", tail_visible)
         if snap:
             tip = snap_to_length(tail, tip, self.snap_length_px)
         if np.hypot(*(tip - tail)) < 1e-6:
@@ -261,6 +309,8 @@ class AnnotationSession:
     def set_visibility(self, frame: int, *, tip_visible: bool | None = None, tail_visible: bool | None = None) -> list[int]:
         """Say whether the tip / tail of ``frame``'s needle is hidden by tissue; makes it a keyframe."""
         i = self._frame(frame)
+        tip_visible = None if tip_visible is None else as_flag("tip_visible", tip_visible)
+        tail_visible = None if tail_visible is None else as_flag("tail_visible", tail_visible)
         if not self.labels.present[i]:
             raise InputError(f"frame {i}: the needle is not labelled there; label it before setting tip/tail visibility")
 
@@ -288,17 +338,23 @@ class AnnotationSession:
             raise InputError(f"tissue vertices {str(vertices)[:80]!r}; expected [[u, v], ...]") from None
         if len(v) < 3 or not np.isfinite(v).all():
             raise InputError(f"a tissue polygon needs at least 3 finite vertices; got {len(v)}")
+        reach = _reach(self.labels.frame_size)
+        if (np.abs(v) > reach).any():
+            w, h = self.labels.frame_size
+            raise InputError(f"a tissue vertex lies beyond {COORDINATE_REACH:g} times the image ({w}x{h} px): "
+                             f"expected |u| <= {reach[0]:g}, |v| <= {reach[1]:g}")
         first = 0 if first_frame is None else self._frame(first_frame)
-        last = WHOLE_VIDEO if last_frame is None or int(last_frame) >= self.n_frames - 1 else self._frame(last_frame)
+        if last_frame is None:
+            last = WHOLE_VIDEO
+        else:
+            last = as_integer("last_frame", last_frame)
+            last = WHOLE_VIDEO if last >= self.n_frames - 1 else self._frame(last)
         if last < first:
             raise InputError(f"tissue polygon ends (frame {last}) before it starts (frame {first})")
         return TissuePolygon(v, first, last)
 
     def _tissue_index(self, index: Any) -> int:
-        try:
-            k = int(index)
-        except (TypeError, ValueError):
-            raise InputError(f"tissue polygon index {index!r}; expected an integer") from None
+        k = as_integer("tissue polygon index", index)
         if not 0 <= k < len(self.labels.tissue):
             raise InputError(f"no tissue polygon {k}; there are {len(self.labels.tissue)}")
         return k
@@ -324,7 +380,7 @@ class AnnotationSession:
             poly = self._polygon(
                 old.vertices_px if vertices is None else vertices,
                 old.first_frame if first_frame is None else first_frame,
-                old.last_frame if isinstance(last_frame, str) else last_frame,
+                old.last_frame if isinstance(last_frame, str) and last_frame == "keep" else last_frame,
             )
             self._edit(None, lambda L: L.tissue.__setitem__(k, poly))
 
@@ -432,7 +488,7 @@ class AnnotationSession:
             L = self.labels
             new = VideoLabels.empty(L.video, n_new, L.fps, L.frame_size, category=L.category, dish=L.dish, source=L.source,
                                     tissue=list(L.tissue), needle_length_mm=L.needle_length_mm,
-                                    needle_diameter_mm=L.needle_diameter_mm)
+                                    needle_diameter_mm=L.needle_diameter_mm, video_fingerprint=L.video_fingerprint)
             m = min(n_old, n_new)
             for name in _ARRAYS:
                 getattr(new, name)[:m] = getattr(L, name)[:m]
@@ -488,10 +544,15 @@ class AnnotationSession:
         return out
 
     def close(self) -> None:
-        """Write the side file and release the lock (every edit is already saved)."""
+        """Write the side file and release the lock (every edit is already saved).
+
+        A session that saved nothing and did not move writes nothing: opening a
+        file and closing it leaves it, and the folder, as they were.
+        """
         with self._mutex:
             try:
-                self.write_sidecar()
+                if self.version or self.current_frame != self._opened_at:
+                    self.write_sidecar()
             finally:
                 if self.lock is not None:
                     self.lock.release()

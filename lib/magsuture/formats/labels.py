@@ -4,8 +4,10 @@ Layout (kind ``labels``, version 1)::
 
     /                 attrs: stamp, video, category ('A'-'D' or ''), fps, n_frames,
                              frame_width, frame_height, source ('annotate'|'simulate'|'import'),
-                             needle_length_mm, needle_diameter_mm
-    /dish             attrs: center_px (2,), radius_px, diameter_mm, quality (or 'none')
+                             needle_length_mm, needle_diameter_mm,
+                             video_fingerprint (:func:`video_fingerprint`; '' = not recorded)
+    /dish             attrs: center_px (2,), radius_px, diameter_mm, quality (or 'none'),
+                             method ('simulated' = exact; absent in older files)
     /frames/frame        (N,)   int64   frame index in decode order, 0..N-1
     /frames/present      (N,)   bool    the needle is in the frame (labelled visible somewhere)
     /frames/center_px    (N,2)  float64 centre of the FULL needle, original frame pixels (NaN if absent)
@@ -21,11 +23,15 @@ Layout (kind ``labels``, version 1)::
     /tissue/first_frame  (P,)   int64   first frame the polygon applies to
     /tissue/last_frame   (P,)   int64   last frame (inclusive)
 
-Frames with ``origin == UNLABELLED`` carry no information yet.
+Frames with ``origin == UNLABELLED`` carry no information yet. Files written
+before ``video_fingerprint`` and the dish's ``method`` existed stay readable: the
+fingerprint reads as '' and the method as 'simulated' for ``source = 'simulate'``,
+else 'manual'.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -47,6 +53,8 @@ __all__ = [
     "VideoLabels",
     "write_labels",
     "read_labels",
+    "video_fingerprint",
+    "EXACT_DISH_METHOD",
 ]
 
 KIND = "labels"
@@ -56,6 +64,27 @@ CATEGORIES = ("A", "B", "C", "D")
 
 ORIGIN = {"unlabelled": 0, "manual": 1, "interpolated": 2, "model": 3, "simulated": 4, "imported": 5}
 """How a label row was made."""
+EXACT_DISH_METHOD = "simulated"
+"""The dish ``method`` of a calibration known exactly (msx simulate drew the dish), never replaced by an estimate."""
+_FINGERPRINT_CHUNK = 2**20
+
+
+def video_fingerprint(path: os.PathLike | str) -> str:
+    """A cheap identity of a video file: SHA-256 of its size, first MiB and last MiB.
+
+    Tells a labels file's own video from another one (a moved or renamed copy
+    keeps it; a re-encoded or another video does not) without reading the
+    whole file. Written as ``"sha256:" + 64 hex digits``.
+    """
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        h.update(size.to_bytes(8, "little"))
+        h.update(f.read(_FINGERPRINT_CHUNK))
+        if size > _FINGERPRINT_CHUNK:
+            f.seek(max(size - _FINGERPRINT_CHUNK, _FINGERPRINT_CHUNK))
+            h.update(f.read(_FINGERPRINT_CHUNK))
+    return "sha256:" + h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -104,6 +133,7 @@ class VideoLabels:
     tissue: list[TissuePolygon] = field(default_factory=list)
     needle_length_mm: float = NEEDLE_LENGTH_MM
     needle_diameter_mm: float = NEEDLE_DIAMETER_MM
+    video_fingerprint: str = ""
 
     def __post_init__(self) -> None:
         n = int(self.n_frames)
@@ -205,6 +235,7 @@ def write_labels(path: os.PathLike | str, labels: VideoLabels) -> Path:
                     "source": labels.source,
                     "needle_length_mm": float(labels.needle_length_mm),
                     "needle_diameter_mm": float(labels.needle_diameter_mm),
+                    "video_fingerprint": str(labels.video_fingerprint or ""),
                 },
             )
             dish = f.create_group("dish")
@@ -213,6 +244,7 @@ def write_labels(path: os.PathLike | str, labels: VideoLabels) -> Path:
                 dish.attrs["radius_px"] = labels.dish.radius_px
                 dish.attrs["diameter_mm"] = labels.dish.diameter_mm
                 dish.attrs["quality"] = "none" if labels.dish.quality is None else labels.dish.quality
+                dish.attrs["method"] = str(labels.dish.method)
             frames = f.create_group("frames")
             kw = {"compression": "gzip", "shuffle": True} if n else {}
             frames.create_dataset("frame", data=np.arange(n, dtype=np.int64), **kw)
@@ -282,6 +314,7 @@ def read_labels(path: os.PathLike | str) -> VideoLabels:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise FormatError(f"{path}: frame {i} is marked present but has NaN coordinates")
+        source = str(attrs.get("source", ""))
         dish = None
         if "dish" in f and "center_px" in f["dish"].attrs:
             d = read_attrs(f["dish"])
@@ -291,6 +324,7 @@ def read_labels(path: os.PathLike | str) -> VideoLabels:
                 diameter_mm=float(d.get("diameter_mm", 85.0)),
                 image_size=(int(attrs.get("frame_width", 0)), int(attrs.get("frame_height", 0))) if attrs.get("frame_width") else None,
                 quality=None if d.get("quality") is None else float(d["quality"]),
+                method=str(d.get("method") or (EXACT_DISH_METHOD if source == "simulate" else "manual")),
             )
         tissue: list[TissuePolygon] = []
         if "tissue" in f:
@@ -309,9 +343,10 @@ def read_labels(path: os.PathLike | str) -> VideoLabels:
         frame_size=(int(attrs.get("frame_width", 0)), int(attrs.get("frame_height", 0))),
         category=category,
         dish=dish,
-        source=str(attrs.get("source", "")),
+        source=source,
         tissue=tissue,
         needle_length_mm=float(attrs.get("needle_length_mm", NEEDLE_LENGTH_MM)),
         needle_diameter_mm=float(attrs.get("needle_diameter_mm", NEEDLE_DIAMETER_MM)),
+        video_fingerprint=str(attrs.get("video_fingerprint") or ""),
         **rows,
     )
