@@ -158,10 +158,14 @@ class Number(click.ParamType):
                 x = int(value) if self.integer else float(value)
             except (TypeError, ValueError):
                 self.fail(f"{value!r} is not {'a whole number' if self.integer else 'a number'}", param, ctx)
-        if self.integer and float(x) != int(x):
-            self.fail(f"{value!r} is not a whole number", param, ctx)
-        if not math.isfinite(float(x)):
+        try:
+            as_float = float(x)
+        except OverflowError:  # an integer beyond any float: beyond every bound too
+            as_float = math.inf
+        if not math.isfinite(as_float):
             self.fail(f"{value!r} is not a finite number", param, ctx)
+        if self.integer and as_float != int(x):
+            self.fail(f"{value!r} is not a whole number", param, ctx)
         if self.min is not None and (x < self.min or (self.min_open and x == self.min)):
             self.fail(f"{value!r} is out of range; expected {self._range()}", param, ctx)
         if self.max is not None and (x > self.max or (self.max_open and x == self.max)):
@@ -193,9 +197,10 @@ def read_options_yaml(config_file: str | None, what: str) -> dict:
 
     try:
         settings = yaml.safe_load(Path(config_file).read_text())
-    except yaml.YAMLError as exc:
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:  # a binary file is no YAML either
         raise InputError(f"{config_file}: not valid YAML ({exc.__class__.__name__})") from None
     settings = settings or {}
     if not isinstance(settings, dict):
         raise InputError(f"{config_file}: expected a mapping of {what}, found {type(settings).__name__}")
     return settings
+

@@ -319,8 +319,9 @@ def test_import_guard_catches_a_blocked_import(tmp_path):
     assert "needs_later" not in failed
 
 
-def test_sigterm_is_an_interruption_with_exit_130(tmp_path):
-    """A scheduler's stop takes the Ctrl-C path: exit 130, and a stream already written stays valid."""
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGHUP", "SIGQUIT", "SIGINT"])
+def test_a_stop_signal_is_an_interruption_with_exit_128_plus_n(tmp_path, name):
+    """A scheduler's stop, a closed terminal, Ctrl-\\ and Ctrl-C take one path: exit 128 + N, the signal named."""
     import signal
     import subprocess
     import sys
@@ -337,7 +338,8 @@ def test_sigterm_is_an_interruption_with_exit_130(tmp_path):
     )
     p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert p.stdout.readline().strip() == "ready"
-    p.send_signal(signal.SIGTERM)
+    p.send_signal(getattr(signal, name))
     out, err = p.communicate(timeout=20)
-    assert p.returncode == 130
+    assert p.returncode == 128 + getattr(signal, name)
+    assert f"interrupted ({name})" in err
     assert "interrupted" in err

@@ -17,6 +17,9 @@ from magsuture.formats.outputs import check_output, file_kind, same_file
 from magsuture_cli._common import Number, ProgressLines
 
 
+MP4_HEAD = b"\x00\x00\x00\x18ftypmp42\x00\x00\x00\x00"  # the start of an MP4 container
+
+
 def _convert(kind: Number, text: str):
     return kind.convert(text, None, None)
 
@@ -39,6 +42,8 @@ def test_number_names_the_range_and_whole_numbers():
     assert _convert(Number(1, integer=True), "3") == 3 and isinstance(_convert(Number(1, integer=True), "3"), int)
     with pytest.raises(click.BadParameter, match="not a number"):
         _convert(Number(), "abc")
+    with pytest.raises(click.BadParameter, match="not a finite number"):
+        _convert(Number(1, integer=True), "9" * 400)  # beyond any float
 
 
 def test_file_kind_reads_the_stamp(tmp_path):
@@ -47,19 +52,20 @@ def test_file_kind_reads_the_stamp(tmp_path):
         f.attrs["msx_format"] = "labels"
     with h5py.File(tmp_path / "plain.h5", "w"):
         pass
-    (tmp_path / "v.mp4").write_bytes(b"...")
+    (tmp_path / "v.mp4").write_bytes(MP4_HEAD)
+    (tmp_path / "named.mp4").write_text("notes named like a video")
     (tmp_path / "notes.txt").write_text("hand notes")
     (tmp_path / "fake.h5").write_text("not hdf5")
     assert file_kind(tmp_path / "p.yaml") == "path"
     assert file_kind(tmp_path / "a.h5") == "labels"
     assert file_kind(tmp_path / "v.mp4") == "video"
-    for name in ("plain.h5", "notes.txt", "fake.h5"):
+    for name in ("plain.h5", "notes.txt", "fake.h5", "named.mp4"):
         assert file_kind(tmp_path / name) is None
 
 
 def test_check_output_protects_inputs_links_and_other_kinds(tmp_path):
     src = tmp_path / "clip.mp4"
-    src.write_bytes(b"video bytes")
+    src.write_bytes(MP4_HEAD + b"video bytes")
     hard = tmp_path / "hard.poses.h5"
     hard.hardlink_to(src)
     soft = tmp_path / "soft.poses.h5"
@@ -83,7 +89,7 @@ def test_check_output_protects_inputs_links_and_other_kinds(tmp_path):
         f.attrs["msx_format"] = "poses"
     assert check_output(tmp_path / "old.poses.h5", "poses", inputs=[src]) == tmp_path / "old.poses.h5"
     assert check_output(tmp_path / "new.poses.h5", "poses", inputs=[src, None]).name == "new.poses.h5"
-    assert src.read_bytes() == b"video bytes"
+    assert src.read_bytes() == MP4_HEAD + b"video bytes"
 
 
 def test_progress_lines_say_count_rate_and_time_left():

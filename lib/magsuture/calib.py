@@ -15,6 +15,7 @@ is told so instead of getting a wrong calibration.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -57,6 +58,20 @@ class DishDetectConfig:
     min_quality: float = 0.45
     max_frames: int = 15
     diameter_mm: float = DISH_DIAMETER_MM
+
+    def __post_init__(self) -> None:
+        # NaN passes every comparison, so a NaN min_quality would accept any circle: refuse it here too.
+        if not (math.isfinite(self.min_quality) and self.min_quality >= 0.0):
+            raise InputError(f"min_quality must be a finite number of at least 0, got {self.min_quality}")
+        if not (math.isfinite(self.diameter_mm) and self.diameter_mm > 0):
+            raise InputError(f"dish diameter must be a positive number of mm, got {self.diameter_mm}")
+        if int(self.max_frames) != self.max_frames or self.max_frames < 1:
+            raise InputError(f"max_frames must be a whole number of at least 1, got {self.max_frames}")
+        if int(self.n_rays) != self.n_rays or self.n_rays < 8:
+            raise InputError(f"n_rays must be a whole number of at least 8, got {self.n_rays}")
+        fracs = (self.min_radius_frac, self.max_radius_frac, self.search_frac, self.inlier_px)
+        if not all(math.isfinite(x) and x > 0 for x in fracs) or self.min_radius_frac >= self.max_radius_frac:
+            raise InputError(f"radius fractions, search_frac and inlier_px must be positive (min < max radius), got {fracs}")
 
 
 @dataclass(frozen=True)

@@ -20,31 +20,45 @@ from pathlib import Path
 
 from magsuture.errors import InputError
 
-__all__ = ["VIDEO_SUFFIXES", "file_kind", "check_output", "same_file"]
+__all__ = ["VIDEO_SUFFIXES", "file_kind", "check_output", "check_writable", "same_file"]
 
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mkv", ".mov", ".m4v", ".mpg", ".mpeg", ".webm"}
 _IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
+def _is_video(head: bytes) -> bool:
+    """An MP4/MOV, AVI, Matroska/WebM or MPEG container, by its first bytes."""
+    return (head[4:8] == b"ftyp" or (head[:4] == b"RIFF" and head[8:12] == b"AVI ") or head[:4] == b"\x1a\x45\xdf\xa3"
+            or head[:4] in (b"\x00\x00\x01\xba", b"\x00\x00\x01\xb3"))
+
+
+def _is_image(head: bytes) -> bool:
+    """A PNG, JPEG, BMP or TIFF file, by its first bytes."""
+    return (head[:8] == b"\x89PNG\r\n\x1a\n" or head[:3] == b"\xff\xd8\xff" or head[:2] == b"BM"
+            or head[:4] in (b"II*\x00", b"MM\x00*"))
+
+
 def file_kind(path: os.PathLike | str) -> str | None:
     """What an existing file holds: its msx kind (``poses``, ``labels`` ...), ``video``, ``image``, or None.
 
-    None means a file msx did not write (or cannot tell): a CSV, a text file, an
-    HDF5 or YAML file without an ``msx_format`` stamp, an unreadable file.
+    Videos and images are told by their content, not their name: a text file called
+    ``v.mp4`` is not a video to replace. None means a file msx did not write (or
+    cannot tell): a CSV, a text file, an HDF5 or YAML file without an ``msx_format``
+    stamp, an unreadable file.
     """
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix in VIDEO_SUFFIXES:
-        return "video"
-    if suffix in _IMAGE_SUFFIXES:
-        return "image"
     try:
         with open(path, "rb") as f:
-            head = f.read(8)
+            head = f.read(12)
     except OSError:
         return None
-    if head == _HDF5_SIGNATURE:
+    if suffix in VIDEO_SUFFIXES:
+        return "video" if _is_video(head) else None
+    if suffix in _IMAGE_SUFFIXES:
+        return "image" if _is_image(head) else None
+    if head[:8] == _HDF5_SIGNATURE:
         return _h5_kind(path)
     if suffix in {".yaml", ".yml"}:
         return _yaml_kind(path)
@@ -58,7 +72,16 @@ def _h5_kind(path: Path) -> str | None:
         with h5py.File(path, "r", locking=False) as f:
             kind = f.attrs.get("msx_format")
     except (OSError, ValueError):
-        return None
+        from magsuture.formats.h5common import h5_truncation, open_swmr
+
+        if h5_truncation(path):
+            return None  # SWMR opens skip the end-of-file check: a cut file would spin in HDF5's retries
+        try:
+            # A stream writer killed in SWMR mode (SIGKILL) leaves the "open for write" flag set; SWMR readers get past it.
+            with open_swmr(path, locking=False) as f:
+                kind = f.attrs.get("msx_format")
+        except (OSError, ValueError):
+            return None
     if isinstance(kind, bytes):
         kind = kind.decode(errors="replace")
     return str(kind) if kind is not None else None
@@ -87,6 +110,37 @@ def same_file(a: os.PathLike | str, b: os.PathLike | str) -> bool:
     return os.path.realpath(a) == os.path.realpath(b)
 
 
+def check_writable(path: os.PathLike | str, option: str = "--out", *, folder: bool = False) -> None:
+    """Refuse, before any work, an output this process cannot write.
+
+    The nearest existing folder at or above ``path`` (``path`` itself, when ``folder``
+    and it exists) must be a folder in which a file can be made: a probe file is created
+    and removed there, the one test that a read-only file system or a root shell (for
+    which ``os.access`` says yes to everything) cannot fool. Missing folders below it
+    are made when the output is written.
+
+    Raises
+    ------
+    InputError
+        Naming the option, the output and the folder.
+    """
+    import tempfile
+
+    path = Path(path)
+    if folder and path.exists() and not path.is_dir():
+        raise InputError(f"{option} {path}: is a file; expected a folder")
+    place = path if folder and path.is_dir() else path.absolute().parent
+    while not place.exists() and place != place.parent:
+        place = place.parent
+    if not place.is_dir():
+        raise InputError(f"{option} {path}: {place} is a file, not a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=place, prefix=".msx-probe-"):
+            pass
+    except OSError as exc:
+        raise InputError(f"{option} {path}: cannot write in {place} ({exc.strerror or exc})") from None
+
+
 def check_output(
     path: os.PathLike | str,
     kind: str,
@@ -110,7 +164,7 @@ def check_output(
     Raises
     ------
     InputError
-        Naming the option, the file and what it holds.
+        Naming the option, the file and what it holds, or the folder it cannot be written in.
     """
     path = Path(path)
     for inp in inputs:
@@ -118,6 +172,7 @@ def check_output(
             raise InputError(f"{option} {path}: is also an input of this command ({inp}); choose another output")
     if path.is_dir():
         raise InputError(f"{option} {path}: is a folder; expected a file name")
+    check_writable(path, option)
     if not path.exists():
         return path
     found = file_kind(path)
