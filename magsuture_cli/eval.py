@@ -14,6 +14,8 @@ from pathlib import Path
 
 import click
 
+from magsuture_cli._common import Number
+
 
 def _file_kind(path: Path) -> str:
     """The msx file kind of ``path``: an eval report, or the ``msx_format`` of an HDF5 file."""
@@ -71,7 +73,10 @@ def print_report(report) -> None:
     for pose in dict.fromkeys(r.get("pose", "") for r in report.rows):
         rows = [r for r in report.rows if r.get("pose", "") == pose]
         title = f"{report.kind}" + (f", {pose} pose" if pose else "")
-        table = Table(title=title, caption="(grey) the paper's value: ~ approximately, < upper bound", caption_justify="left")
+        caption = "(grey) the paper's value: ~ approximately, < upper bound"
+        if report.kind == "localization":
+            caption += "; the RMS and heading errors cover the correct detections only (correct %)"
+        table = Table(title=title, caption=caption, caption_justify="left")
         table.add_column("name")
         table.add_column("cat", justify="center")
         for h in heads:
@@ -173,13 +178,13 @@ def _dataset_indices(reader, videos: tuple[str, ...]):
 @click.option("--videos", multiple=True, help="Dataset videos to evaluate: name, stem or index (repeat or comma-separate) [default: all].")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="report", help="Directory for metrics.json, metrics.csv and the plots.")
 @click.option("--compare", "compare_to", type=click.Path(exists=True), default=None, help="An earlier report (directory or metrics.json): print the change against it.")
-@click.option("--incorrect-threshold-mm", type=float, default=5.0, help="A detection further than this from the true centre is incorrect, mm.")
-@click.option("--flip-threshold-deg", type=float, default=90.0, help="A heading further off than this is a flip, degrees.")
-@click.option("--settle-threshold-mm", type=float, default=5.0, help="Servo runs settle once the tip error stays below this, mm.")
-@click.option("--saturation-fraction", type=float, default=0.99, help="A coil is saturated at |I| >= this fraction of I_max.")
-@click.option("--batch-size", type=int, default=8, help="Frames per network call (--model).")
+@click.option("--incorrect-threshold-mm", type=Number(0, min_open=True), default=5.0, help="A detection further than this from the true centre is incorrect, mm.")
+@click.option("--flip-threshold-deg", type=Number(0, 180, min_open=True), default=90.0, help="A heading further off than this is a flip, degrees.")
+@click.option("--settle-threshold-mm", type=Number(0, min_open=True), default=5.0, help="Servo runs settle once the tip error stays below this, mm.")
+@click.option("--saturation-fraction", type=Number(0, 1, min_open=True), default=0.99, help="A coil is saturated at |I| >= this fraction of I_max.")
+@click.option("--batch-size", type=Number(1, 4096, integer=True), default=8, help="Frames per network call (--model).")
 @click.option("--backend", default="auto", help="Inference backend for --model (see msx system).")
-@click.option("--threads", type=int, default=2, help="CPU threads for --model.")
+@click.option("--threads", type=Number(1, 1024, integer=True), default=2, help="CPU threads for --model.")
 @click.option("--plots/--no-plots", default=True, help="Write PNG plots beside the metrics.")
 def command(inputs, labels, model, dataset, videos, out_dir, compare_to, incorrect_threshold_mm, flip_threshold_deg,
             settle_threshold_mm, saturation_fraction, batch_size, backend, threads, plots) -> None:
@@ -198,6 +203,17 @@ def command(inputs, labels, model, dataset, videos, out_dir, compare_to, incorre
     paths = [Path(p) for p in inputs]
     kinds = {p: _file_kind(p) for p in paths}
     out = Path(out_dir)
+    alone = len(paths) == 1 and kinds[paths[0]] == "eval_report" and not labels and not (model or dataset)
+    if not alone:
+        from magsuture.metrics.report import JSON_NAME
+
+        compared = None if not compare_to else (Path(compare_to) / JSON_NAME if Path(compare_to).is_dir() else Path(compare_to))
+        report_inputs = [*paths, *map(Path, labels), *([Path(dataset)] if dataset else []), *([compared] if compared else [])]
+        if model:
+            report_inputs += [p for p in Path(model).iterdir() if p.is_file()]
+        check_report_outputs(out, report_inputs, plots)
+    # Read before anything is written: a report compared with the one it replaces is read first.
+    old_report = read_report(compare_to) if compare_to else None
     written: list[Path] = []
     figures: list = []
     if model or dataset:
@@ -210,14 +226,17 @@ def command(inputs, labels, model, dataset, videos, out_dir, compare_to, incorre
 
         with DatasetReader(dataset) as reader:
             indices = _dataset_indices(reader, videos)
-            predict = _model_predict_fn(Path(model), backend, threads)
             n = len(reader) if indices is None else len(indices)
+            if n == 0:
+                which = f" of --videos {', '.join(videos)}" if indices is not None else ""
+                raise InputError(f"--dataset {dataset}: holds no samples{which}; nothing to evaluate")
+            predict = _model_predict_fn(Path(model), backend, threads)
             with progress_bar("segmenting", n) as advance:
                 counts = evaluate_segmentation(reader, predict, indices, batch_size, advance)
         report = Report("segmentation", segmentation_rows(counts), {"model": str(model), "dataset": str(dataset), "videos": list(videos)},
                         ["Mask metrics pool pixel counts over a group's frames; bit metrics are over frames with the needle present."],
                         [str(model), str(dataset)])
-    elif len(paths) == 1 and kinds[paths[0]] == "eval_report" and not labels:
+    elif alone:
         report = read_report(paths[0])
         out = None
     else:
@@ -256,10 +275,52 @@ def command(inputs, labels, model, dataset, videos, out_dir, compare_to, incorre
                 for name, draw in figures:
                     written.append(draw(out / name))
     print_report(report)
-    if compare_to:
-        print_comparison(compare_reports(report, read_report(compare_to)), str(compare_to))
+    if old_report is not None:
+        print_comparison(compare_reports(report, old_report), str(compare_to))
     if written:
         echo_summary([f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written[:4]) + (" ..." if len(written) > 4 else "")])
+
+
+def _json_kind(path: Path) -> str | None:
+    """The ``msx_format`` stamp of a JSON file (None: absent, not JSON, unreadable)."""
+    import json
+
+    try:
+        body = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    kind = body.get("msx_format") if isinstance(body, dict) else None
+    return str(kind) if kind is not None else None
+
+
+def check_report_outputs(out: Path, inputs, plots: bool) -> None:
+    """Refuse, before any work, a report folder whose files would replace an input or a file msx did not write.
+
+    ``metrics.json`` may replace only an eval report; ``metrics.csv`` only the one beside such a
+    report; the plots only images. None of them may be one of the command's inputs.
+    """
+    from magsuture.errors import InputError
+    from magsuture.formats.outputs import check_output, same_file
+    from magsuture.metrics.report import CSV_NAME, KIND, JSON_NAME
+
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: is a file; expected a folder for metrics.json, metrics.csv and the plots")
+    json_path, csv_path = out / JSON_NAME, out / CSV_NAME
+    for path in (json_path, csv_path):
+        for inp in inputs:
+            if same_file(path, inp):
+                raise InputError(f"--out {path}: is also an input of this command ({inp}); choose another output")
+    json_kind = _json_kind(json_path)
+    if json_path.is_dir() or (json_path.exists() and json_kind != KIND):
+        holds = f"a '{json_kind}' file" if json_kind else "a file msx did not write"
+        raise InputError(f"--out {json_path}: exists and holds {holds}; msx replaces only an eval report there "
+                         "(choose another --out, or remove it first)")
+    if csv_path.is_dir() or (csv_path.exists() and json_kind != KIND):
+        raise InputError(f"--out {csv_path}: exists beside no eval report; msx replaces a metrics.csv only in a report folder "
+                         "(choose another --out, or remove it first)")
+    if plots and out.is_dir():
+        for png in out.glob("*.png"):
+            check_output(png, "image", inputs, option="--out")
 
 
 def _localization(poses, labels, incorrect_threshold_mm, flip_threshold_deg, progress_bar):

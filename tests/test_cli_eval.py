@@ -172,3 +172,89 @@ def test_refusals_name_the_files(tmp_path, msx):
     code, _, err = msx("eval", "--model", tmp_path)
     assert code == 2 and "--dataset" in err
     assert not (tmp_path / "r").exists()
+
+
+# -- #29: another recording of the same name, empty datasets, killed runs, what the RMS covers, outputs, numbers -------
+
+
+def test_poses_of_another_recording_with_the_same_name_are_refused(tmp_path, msx):
+    # Labels of a 20-frame a.mp4; poses of the first 20 frames of another, 30-frame a.mp4.
+    _, la = labels_and_poses(tmp_path, "a", "A")
+    other = tmp_path / "other"
+    other.mkdir()
+    pa, _ = labels_and_poses(other, "a", "A", n=20)
+    import h5py
+
+    with h5py.File(pa, "r+") as f:
+        f.attrs["n_frames_video"] = 30
+    code, _, err = msx("eval", pa, "--labels", la, "--out", tmp_path / "r")
+    assert code == 1 and str(pa) in err and str(la) in err and "30 frames" in err and "20 frames" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def test_a_model_on_an_empty_dataset_is_an_error(tmp_path, msx):
+    with DatasetWriter(tmp_path / "d.h5", size=8) as w:
+        w.add_video("v0.mp4", "v0.labels.h5", "A")
+    (tmp_path / "model").mkdir()
+    code, _, err = msx("eval", "--model", tmp_path / "model", "--dataset", tmp_path / "d.h5", "--out", tmp_path / "rep")
+    assert code == 1 and "d.h5" in err and "no samples" in err
+    assert not (tmp_path / "rep").exists()
+
+
+def test_a_servo_log_without_an_end_event_is_reported_as_killed(tmp_path, msx):
+    killed = servo_run(tmp_path, "killed", "A", 2.0)  # rows only: no stop row, no stop event (SIGKILL)
+    code, stdout, err = msx("eval", killed, "--out", tmp_path / "rep", "--no-plots")
+    assert code == 0, err
+    body = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert {r["stop"] for r in body["rows"]} == {"no end event"}
+    assert "killed: no end event: the run was killed or crashed" in " ".join(stdout.split())
+    assert any("no end event: the run was killed or crashed" in n for n in body["notes"])
+
+
+def test_the_summary_says_what_the_rms_covers(tmp_path, msx):
+    # 4 of 5 detections are 8 mm off (incorrect): the RMS covers the fifth only.
+    pa, la = labels_and_poses(tmp_path, "a", "A", n=20, across_mm=8.0)
+    import h5py
+
+    from magsuture.formats.labels import read_labels
+
+    lab = read_labels(la)
+    with h5py.File(pa, "r+") as f:
+        center = f["poses/center_px"][()]
+        center[::5] = lab.center_px[::5]
+        f["poses/center_px"][...] = center
+    code, stdout, err = msx("eval", pa, "--labels", la, "--out", tmp_path / "rep", "--no-plots")
+    assert code == 0, err
+    text = " ".join(stdout.split())
+    assert "correct %" in text and "(correct det.)" in text and "cover the correct detections only" in text
+    assert "The RMS errors cover correct detections only: 20.0% of the 20 frames; 80.0% were incorrect" in text
+    body = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert any("cover correct detections only: 20.0%" in n for n in body["notes"])
+
+
+def test_report_outputs_never_replace_an_input_or_a_foreign_file(tmp_path, msx):
+    pa, la = labels_and_poses(tmp_path, "a", "A")
+    code, _, err = msx("eval", pa, "--labels", la, "--out", la)
+    assert code == 2 and "--out" in err
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "metrics.csv").write_text("my,own,table\n")
+    code, _, err = msx("eval", pa, "--labels", la, "--out", mine)
+    assert code == 1 and "metrics.csv" in err and (mine / "metrics.csv").read_text() == "my,own,table\n"
+    code, _, _ = msx("eval", pa, "--labels", la, "--out", tmp_path / "rep", "--no-plots")
+    assert code == 0
+    code, _, err = msx("eval", pa, "--labels", la, "--out", tmp_path / "rep", "--compare", tmp_path / "rep" / "metrics.json")
+    assert code == 1 and "is also an input" in err
+    code, _, err = msx("eval", pa, "--labels", la, "--out", tmp_path / "rep", "--compare", tmp_path / "rep")
+    assert code == 1 and "is also an input" in err
+    code, _, err = msx("eval", pa, "--labels", la, "--out", tmp_path / "rep")  # a rerun replaces its own report
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("option, value", [("--incorrect-threshold-mm", "nan"), ("--incorrect-threshold-mm", "0"), ("--flip-threshold-deg", "inf"),
+                                           ("--flip-threshold-deg", "200"), ("--settle-threshold-mm", "nan"), ("--saturation-fraction", "1.5"),
+                                           ("--batch-size", "0"), ("--threads", "nan")])
+def test_numeric_options_refuse_nan_and_out_of_range(tmp_path, msx, option, value):
+    pa, la = labels_and_poses(tmp_path, "a", "A")
+    code, _, err = msx("eval", pa, "--labels", la, "--out", tmp_path / "rep", option, value)
+    assert code == 2 and option in err

@@ -218,3 +218,32 @@ def test_a_confirmed_track_outlasts_a_block_of_flipped_frames(block, gives_in):
 def test_refuses_a_negative_support_cap():
     with pytest.raises(ConfigError, match="flip_support_cap"):
         TrackerConfig(flip_support_cap=-1)
+
+
+def test_a_restored_state_continues_the_track_exactly():
+    # Noise, flips, dropouts and a jump: every kind of state (coasting, balance, rejections) is in play.
+    rng = np.random.default_rng(3)
+    t, centers, thetas = straight_track(120)
+    frames = []
+    for k in range(120):
+        if k % 17 == 5:
+            frames.append(dropout())
+            continue
+        th = thetas[k] + (math.pi if 40 <= k < 48 else 0.0)
+        c = centers[k] + rng.normal(0, 0.3, 2) + (np.array([6.0, 0.0]) if 70 <= k < 73 else 0.0)
+        frames.append(measured(c, th))
+    whole = Tracker(DISH, needle_length_mm=L)
+    expected = [whole.update(f, t[k]) for k, f in enumerate(frames)]
+    for cut in (0, 1, 44, 71, 119):
+        first = Tracker(DISH, needle_length_mm=L)
+        for k in range(cut):
+            first.update(frames[k], t[k])
+        resumed = Tracker(DISH, needle_length_mm=L)
+        resumed.restore_state_vector(first.state_vector())
+        for k in range(cut, 120):
+            out = resumed.update(frames[k], t[k])
+            assert out.status == expected[k].status and out.flipped == expected[k].flipped, (cut, k)
+            np.testing.assert_array_equal(out.pose.center_mm, expected[k].pose.center_mm)
+            assert out.pose.theta == expected[k].pose.theta or (math.isnan(out.pose.theta) and math.isnan(expected[k].pose.theta))
+    with pytest.raises(ValueError, match="49"):
+        Tracker(DISH).restore_state_vector(np.zeros(3))

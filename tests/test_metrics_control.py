@@ -161,3 +161,18 @@ def test_a_run_that_ends_in_a_hold_ends_its_tracking_where_the_hold_began(tmp_pa
     m = summarize_control([servo_series(run, name="e")])
     assert m["n_ticks"] == 80 and m["tip_max_mm"] == pytest.approx(3.0) and m["stop"] == "104"
     assert m["duration_s"] == pytest.approx(79 * 0.05) and m["n_holds"] == 1 and m["held_s"] == pytest.approx(19 * 0.05)
+
+
+def test_a_log_without_an_end_event_says_the_run_was_killed(tmp_path):
+    from magsuture.servo.metrics import NO_END_EVENT, tracking_summary
+
+    killed = write_run(tmp_path / "k.servo.h5", n=50)  # rows only: SIGKILL left no stop row and no stop event
+    series = servo_series(killed, name="k")
+    assert series.stop == NO_END_EVENT == summarize_control([series])["stop"] == tracking_summary(killed).stop
+    assert any(n.startswith("k: no end event: the run was killed or crashed") for n in control_notes([series], ControlConfig()))
+    # A stop event without a stop row (the zeroing row lost) still names the stop.
+    evented = write_run(tmp_path / "e.servo.h5", n=50, events=1, event_code=100)
+    assert servo_series(evented).stop == "end_of_path" == tracking_summary(evented).stop
+    ended = write_run(tmp_path / "s.servo.h5", n=50, status=lambda k: 100 if k == 49 else 0)
+    assert servo_series(ended).stop == "end_of_path"
+    assert not any("no end event" in n for n in control_notes([servo_series(ended)], ControlConfig()))

@@ -181,3 +181,28 @@ def test_filtered_pose_is_evaluated_through_the_poses_own_dish(tmp_path):
 @pytest.mark.parametrize("a, b, same", [("x/a.mp4", "a.mp4", True), ("a.mp4", "a.avi", True), ("a.mp4", "b.mp4", False), ("", "", False)])
 def test_same_video(a, b, same):
     assert same_video(a, b) is same
+
+
+def test_poses_of_another_recording_of_the_same_name_are_refused(tmp_path):
+    # The first 8 frames of a 12-frame a.mp4 scored against the labels of an 8-frame a.mp4: every frame is in range.
+    long = write_video_labels(tmp_path / "long.h5", 12, video="a.mp4")
+    write_video_labels(tmp_path / "short.h5", 8, video="a.mp4")
+    write_poses(tmp_path / "pa.h5", long, frames=range(8))
+    with pytest.raises(InputError, match=r"pa\.h5 holds poses of a video of 12 frames but .*short\.h5 labels a video of 8 frames"):
+        pair_poses_with_labels([tmp_path / "pa.h5"], [tmp_path / "short.h5"])
+
+
+def test_a_differing_video_fingerprint_is_refused_and_an_equal_one_accepted(tmp_path):
+    import h5py
+
+    lab = write_video_labels(tmp_path / "la.h5", 6, video="a.mp4")
+    write_poses(tmp_path / "pa.h5", lab)
+    with h5py.File(tmp_path / "pa.h5", "r+") as f:
+        f.attrs["video_fingerprint"] = "0123abcd"
+    with h5py.File(tmp_path / "la.h5", "r+") as f:
+        f.attrs["video_fingerprint"] = "ffff0000"
+    with pytest.raises(InputError, match=r"pa\.h5 and .*la\.h5 are of different recordings \(video_fingerprint 0123abcd vs ffff0000\)"):
+        pair_poses_with_labels([tmp_path / "pa.h5"], [tmp_path / "la.h5"])
+    with h5py.File(tmp_path / "la.h5", "r+") as f:
+        f.attrs["video_fingerprint"] = "0123abcd"
+    assert len(pair_poses_with_labels([tmp_path / "pa.h5"], [tmp_path / "la.h5"])) == 1

@@ -74,6 +74,11 @@ class BiasMap:
         self._bias.fill(0.0)
         self.n_updates = 0
 
+    def restore(self, values: np.ndarray, n_updates: int) -> None:
+        """Take up a saved bias (:attr:`values`, :attr:`n_updates`): a resumed video goes on exactly."""
+        np.copyto(self._bias, self._check(values).astype(np.float32, copy=False))
+        self.n_updates = int(n_updates)
+
     def _check(self, mask: np.ndarray) -> np.ndarray:
         mask = np.asarray(mask)
         if mask.shape != self.shape:

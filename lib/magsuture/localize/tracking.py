@@ -36,7 +36,10 @@ from magsuture.errors import ConfigError
 from magsuture.frames import NEEDLE_LENGTH_MM, DishCalibration, angle_difference, wrap_angle
 from magsuture.localize.result import PoseEstimate, Status, TrackStatus
 
-__all__ = ["TrackerConfig", "PoseKalman", "TrackOutput", "Tracker"]
+__all__ = ["TrackerConfig", "PoseKalman", "TrackOutput", "Tracker", "TRACKER_STATE_SIZE"]
+
+TRACKER_STATE_SIZE = 49
+"""Length of :meth:`Tracker.state_vector`: initialized, x (6), P (36), three times/headings, three counters."""
 
 
 @dataclass(frozen=True)
@@ -251,6 +254,46 @@ class Tracker:
         self._balance = 0
         self._coast = 0
         self._rejections = 0
+
+    def state_vector(self) -> np.ndarray:
+        """Everything the next :meth:`update` depends on, as float64 (:data:`TRACKER_STATE_SIZE`,).
+
+        With :meth:`restore_state_vector` a resumed video continues the track exactly
+        where an interrupted run left it (``msx localize-video --resume``). Unknown
+        times and headings are NaN.
+        """
+
+        def opt(v: float | None) -> float:
+            return math.nan if v is None else float(v)
+
+        return np.concatenate([
+            [1.0 if self.kf.initialized else 0.0],
+            self.kf.x,
+            self.kf.P.reshape(-1),
+            [opt(self._last_time), opt(self._last_theta), opt(self._last_theta_time)],
+            [self._balance, self._coast, self._rejections],
+        ]).astype(np.float64)
+
+    def restore_state_vector(self, state: np.ndarray) -> None:
+        """Take up the state saved by :meth:`state_vector`.
+
+        Raises
+        ------
+        ValueError
+            When ``state`` has not :data:`TRACKER_STATE_SIZE` values.
+        """
+        v = np.asarray(state, dtype=np.float64).reshape(-1)
+        if v.shape != (TRACKER_STATE_SIZE,):
+            raise ValueError(f"tracker state has {v.size} values; expected {TRACKER_STATE_SIZE}")
+
+        def opt(x: float) -> float | None:
+            return None if math.isnan(x) else float(x)
+
+        self.kf.initialized = bool(v[0])
+        self.kf.x = v[1:7].copy()
+        self.kf.P = v[7:43].reshape(6, 6).copy()
+        self._last_time, self._last_theta, self._last_theta_time = (opt(x) for x in v[43:46])
+        self._balance, self._coast, self._rejections = (int(x) for x in v[46:49])
 
     def _measurement_noise(self, estimate: PoseEstimate) -> np.ndarray:
         c = self.config

@@ -21,7 +21,7 @@ import yaml
 from magsuture.errors import InputError
 from magsuture.formats.servo_log import ServoLog
 from magsuture.metrics.spans import true_runs
-from magsuture.servo.metrics import holds_of, status_names_of
+from magsuture.servo.metrics import NO_END_EVENT, end_of, holds_of
 from magsuture.servo.safety import Status
 
 __all__ = [
@@ -201,8 +201,7 @@ def servo_series(servo: ServoLog, *, name: str = "") -> ServoSeries:
     held_between = 0
     spans: list[tuple[float, float]] = []
     if status is not None and len(status):
-        names = {int(k): v for k, v in status_names_of(servo).items()}
-        stop = str(names.get(int(status[-1]), int(status[-1])))
+        stop = end_of(servo)
         # The acquisition's rows come before the path (coils off, reference at the start): not tracking;
         # a run that never started its path has no tracking row at all (not even its zeroing row).
         # A hold's rows (coils off, the path's clock stopped, the needle looked for again) are no tracking either.
@@ -355,6 +354,10 @@ def control_notes(runs: Sequence[ServoSeries], config: ControlConfig, limits: Se
     if held:
         notes.append("Holds (a lost localization held with the coils off and the needle looked for again; their ticks are "
                      f"not tracking, n_holds and held_s in metrics.csv): {', '.join(held)}.")
+    for r in runs:
+        if r.stop == NO_END_EVENT:
+            last = f"; its last row is at t = {r.t_s[-1]:.2f} s" if len(r.t_s) else ""
+            notes.append(f"{r.name}: no end event: the run was killed or crashed (no stop row, no stop event){last}.")
     measured = [r.name for r in runs if r.tip_source == "measured"]
     if measured:
         notes.append(f"No ground truth in {', '.join(measured)}: their error is against the localized tip.")

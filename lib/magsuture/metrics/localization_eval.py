@@ -3,7 +3,8 @@
 Each poses file is paired with the labels of its video: by the video name both
 record (the same path, file name or stem), or, when that does not decide and as
 many labels as poses files are given, by order. A pair is refused when the
-videos differ or the poses hold frames the labels do not have. Pixels become
+videos differ (name, frame count, frame size, or the file fingerprint both record)
+or the poses hold frames the labels do not have. Pixels become
 millimetres with the labels' dish calibration (the poses file's dish when the
 labels have none); raw and filtered poses go through the same calibration.
 """
@@ -35,6 +36,7 @@ __all__ = [
     "pair_errors",
     "evaluate_localization",
     "localization_notes",
+    "coverage_notes",
 ]
 
 log = logging.getLogger(__name__)
@@ -67,7 +69,38 @@ def same_video(a: str | None, b: str | None) -> bool:
     return str(a) == str(b) or pa.name == pb.name or pa.stem == pb.stem
 
 
-def _check_pair(poses_path: Path, poses: Poses, labels_path: Path, labels: VideoLabels) -> None:
+FINGERPRINT_KEYS = ("video_fingerprint", "video_bytes")
+"""Root attributes, of poses and labels files alike, that identify the video's file (see
+:func:`magsuture.formats.poses.video_fingerprint`); compared where both files record one."""
+
+
+def _video_identity(path: Path) -> dict:
+    """The fingerprint attributes a labels file records (none in files written before they existed)."""
+    from magsuture.formats.h5common import open_h5, read_attrs
+
+    with open_h5(path, "labels") as f:
+        attrs = read_attrs(f)
+    return {k: attrs[k] for k in FINGERPRINT_KEYS if attrs.get(k) not in (None, "")}
+
+
+def _check_same_recording(poses_path: Path, poses: Poses, labels_path: Path, labels: VideoLabels, identity: dict) -> None:
+    """Refuse a pair whose videos differ in frame count or file fingerprint (two recordings with one name)."""
+    n_poses = int(poses.attrs.get("n_frames_video") or 0)
+    if n_poses > 0 and labels.n_frames > 0 and n_poses != labels.n_frames:
+        raise InputError(
+            f"{poses_path} holds poses of a video of {n_poses} frames but {labels_path} labels a video of {labels.n_frames} "
+            "frames; they are of different recordings: pass the labels of the same video"
+        )
+    for key in FINGERPRINT_KEYS:
+        mine, theirs = poses.attrs.get(key), identity.get(key)
+        if mine not in (None, "") and theirs not in (None, "") and str(mine) != str(theirs):
+            raise InputError(
+                f"{poses_path} and {labels_path} are of different recordings ({key} {mine} vs {theirs}); "
+                "pass the labels of the same video"
+            )
+
+
+def _check_pair(poses_path: Path, poses: Poses, labels_path: Path, labels: VideoLabels, identity: dict | None = None) -> None:
     video = str(poses.attrs.get("video") or "")
     if video and labels.video and not same_video(video, labels.video):
         raise InputError(
@@ -82,6 +115,7 @@ def _check_pair(poses_path: Path, poses: Poses, labels_path: Path, labels: Video
                 f"{poses_path} holds frame {last if last >= labels.n_frames else first} but {labels_path} labels frames "
                 f"0..{labels.n_frames - 1}; are they of the same video?"
             )
+    _check_same_recording(poses_path, poses, labels_path, labels, identity or {})
     w, h = int(poses.attrs.get("frame_width") or 0), int(poses.attrs.get("frame_height") or 0)
     lw, lh = labels.frame_size
     if w and h and lw and lh and (w, h) != (lw, lh):
@@ -110,8 +144,8 @@ def pair_poses_with_labels(
     ------
     InputError
         No poses or labels given, a poses file whose video no labels file is of,
-        a labels file claimed twice, or a pair that disagrees (video name, frame
-        count, frame size); the message names both files.
+        a labels file claimed twice, or a pair that disagrees (video name, the
+        video's frame count or file fingerprint, frame size); the message names both files.
     """
     if not poses_paths:
         raise InputError("no poses files given; pass one or more poses.h5 files")
@@ -142,7 +176,7 @@ def pair_poses_with_labels(
     pairs = []
     for (ppath, pz), j in zip(poses, chosen):
         lpath, lab = labels[j]
-        _check_pair(ppath, pz, lpath, lab)
+        _check_pair(ppath, pz, lpath, lab, _video_identity(lpath))
         pairs.append(PosesLabelsPair(ppath, lpath, pz, lab))
     return pairs
 
@@ -262,6 +296,26 @@ def localization_notes(config: LocalizationConfig) -> list[str]:
     ]
 
 
+def coverage_notes(rows: Sequence[dict], config: LocalizationConfig) -> list[str]:
+    """What the RMS errors cover, in numbers: the overall rows' shares of correct, incorrect and undetected frames.
+
+    The RMS stands beside the paper's value in the table and the plots; over 20% of
+    the frames it means something else than over 99%, so the report says which.
+    """
+    out = []
+    overall = [r for r in rows if r["scope"] == "overall"]
+    for r in overall:
+        if not r["n_frames"]:
+            continue
+        pose = f" of the {r['pose']} pose" if len(overall) > 1 and r.get("pose") else ""
+        out.append(
+            f"The RMS errors{pose} cover correct detections only: {100 * r['correct_rate']:.1f}% of the {r['n_frames']} frames; "
+            f"{100 * r['incorrect_detection_rate']:.1f}% were incorrect (> {config.incorrect_threshold_mm:g} mm or on an empty frame) "
+            f"and {100 * r['no_detection_rate']:.1f}% had no detection."
+        )
+    return out
+
+
 def _row(scope: str, name: str, category: str, pose: str, errors: FrameErrors) -> dict:
     return {"scope": scope, "name": name, "category": category, "pose": pose, **summarize_localization(errors).as_dict()}
 
@@ -314,6 +368,7 @@ def evaluate_localization(
         for c in categories:
             rows.append(_row("category", c, c, pose, concat_errors([v.errors[pose] for v in videos if v.category == c])))
         rows.append(_row("overall", "all", "", pose, concat_errors([v.errors[pose] for v in videos])))
+    notes.extend(coverage_notes(rows, config))
     for v in videos:
         if v.dish_source == str(v.poses_path):
             notes.append(f"{v.labels_path} has no dish calibration; used the one recorded in {v.poses_path}.")

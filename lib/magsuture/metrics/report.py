@@ -113,7 +113,9 @@ HEADLINES: dict[str, tuple[Headline, ...]] = {
         Headline("n_frames", "frames", 1, 0),
         Headline("no_detection_rate", "no det. %", 100, 1),
         Headline("incorrect_detection_rate", "incorrect %", 100, 1),
-        Headline("rms_center_mm", "RMS centre mm", 1, 2),
+        # The RMS errors cover the correct detections only: their share stands beside them.
+        Headline("correct_rate", "correct %", 100, 1),
+        Headline("rms_center_mm", "RMS centre mm (correct det.)", 1, 2),
         Headline("rms_along_mm", "along mm", 1, 2),
         Headline("rms_across_mm", "across mm", 1, 2),
         Headline("rms_tip_mm", "tip mm", 1, 2),

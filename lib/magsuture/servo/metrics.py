@@ -19,7 +19,11 @@ import numpy as np
 from magsuture.formats.servo_log import ServoLog
 from magsuture.servo.safety import Status
 
-__all__ = ["TrackingSummary", "TimingSummary", "tracking_summary", "timing_summary", "status_names_of", "holds_of"]
+__all__ = ["TrackingSummary", "TimingSummary", "tracking_summary", "timing_summary", "status_names_of", "holds_of", "end_of",
+           "NO_END_EVENT"]
+
+NO_END_EVENT = "no end event"
+"""The ``stop`` of a log without a stop row or stop event: the run was killed (SIGKILL) or crashed."""
 
 
 def _rms(x: np.ndarray) -> float:
@@ -102,7 +106,7 @@ def tracking_summary(log: ServoLog) -> TrackingSummary:
         localization_rms_mm=_rms(err_loc),
         detected_fraction=float(np.mean(np.all(np.isfinite(meas), axis=1))) if len(meas) else float("nan"),
         status_counts=counts,
-        stop=names.get(int(status[-1]), str(int(status[-1]))) if len(status) else "none",
+        stop=end_of(log) if len(status) else "none",
         acquisition_s=float(t[0] - rows["t_s"][0]) if len(t) else float("nan"),
         holds=holds,
         held_s=held_s,
@@ -115,6 +119,22 @@ def holds_of(log: ServoLog) -> tuple[int, float]:
     status = log.log.get("status")
     held_ticks = 0 if status is None else int(np.count_nonzero(status == int(Status.HOLDING)))
     return n, held_ticks / float(log.attrs.get("rate_hz") or 30.0)
+
+
+def end_of(log: ServoLog) -> str:
+    """How a run ended: the name of its stop (the last row's stop status, else its last stop event), or :data:`NO_END_EVENT`.
+
+    Every run the loop ends, by a signal included, writes a stop row (status >= 100)
+    and a stop event; a log with neither was cut off by SIGKILL, a crash or a power loss.
+    """
+    names = {int(k): v for k, v in status_names_of(log).items()}
+    status = log.log.get("status")
+    if status is not None and len(status) and int(status[-1]) >= 100:
+        return str(names.get(int(status[-1]), int(status[-1])))
+    codes = [int(c) for c in np.asarray(log.events.get("code", []), dtype=int) if int(c) >= 100]
+    if codes:
+        return str(names.get(codes[-1], codes[-1]))
+    return NO_END_EVENT
 
 
 def status_names_of(log: ServoLog) -> dict:
