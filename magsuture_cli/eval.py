@@ -281,18 +281,6 @@ def command(inputs, labels, model, dataset, videos, out_dir, compare_to, incorre
         echo_summary([f"wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written[:4]) + (" ..." if len(written) > 4 else "")])
 
 
-def _json_kind(path: Path) -> str | None:
-    """The ``msx_format`` stamp of a JSON file (None: absent, not JSON, unreadable)."""
-    import json
-
-    try:
-        body = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
-        return None
-    kind = body.get("msx_format") if isinstance(body, dict) else None
-    return str(kind) if kind is not None else None
-
-
 def check_report_outputs(out: Path, inputs, plots: bool) -> None:
     """Refuse, before any work, a report folder whose files would replace an input or a file msx did not write.
 
@@ -300,7 +288,7 @@ def check_report_outputs(out: Path, inputs, plots: bool) -> None:
     report; the plots only images. None of them may be one of the command's inputs.
     """
     from magsuture.errors import InputError
-    from magsuture.formats.outputs import check_output, same_file
+    from magsuture.formats.outputs import check_output, file_kind, same_file
     from magsuture.metrics.report import CSV_NAME, KIND, JSON_NAME
 
     if out.exists() and not out.is_dir():
@@ -310,7 +298,7 @@ def check_report_outputs(out: Path, inputs, plots: bool) -> None:
         for inp in inputs:
             if same_file(path, inp):
                 raise InputError(f"--out {path}: is also an input of this command ({inp}); choose another output")
-    json_kind = _json_kind(json_path)
+    json_kind = file_kind(json_path) if json_path.is_file() else None
     if json_path.is_dir() or (json_path.exists() and json_kind != KIND):
         holds = f"a '{json_kind}' file" if json_kind else "a file msx did not write"
         raise InputError(f"--out {json_path}: exists and holds {holds}; msx replaces only an eval report there "

@@ -14,8 +14,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
-import numpy as np
+# FFmpeg's own log lines ("moov atom not found") would stand above msx's one-line error for a file
+# that is no video; msx says what went wrong itself. Set before OpenCV first opens a capture.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
 
 from magsuture.errors import DeviceError, InputError
 

@@ -62,7 +62,20 @@ def file_kind(path: os.PathLike | str) -> str | None:
         return _h5_kind(path)
     if suffix in {".yaml", ".yml"}:
         return _yaml_kind(path)
+    if suffix == ".json":
+        return _json_kind(path)
     return None
+
+
+def _json_kind(path: Path) -> str | None:
+    import json
+
+    try:
+        body = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    kind = body.get("msx_format") if isinstance(body, dict) else None
+    return str(kind) if kind is not None else None
 
 
 def _h5_kind(path: Path) -> str | None:
