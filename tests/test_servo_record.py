@@ -86,3 +86,19 @@ def test_bad_recording_options_are_refused(tmp_path, kw, message):
     name = kw.pop("path_name", "run.mp4")
     with pytest.raises(InputError, match=message):
         RecordingSource(_Frames(1), tmp_path / name, fps=30.0, **kw)
+
+
+def test_recorded_labels_name_their_video_by_its_bytes(tmp_path):
+    """The labels written beside a recorded servo video carry its fingerprint, as msx simulate's do (#29 item 8)."""
+    import glob
+
+    from magsuture.formats.labels import read_labels, video_fingerprint
+    import magsuture_cli.main as msx_main
+
+    path = tmp_path / "p.yaml"
+    assert msx_main.main(["plan-path", "waypoints", "-3,0", "3,0", "--speed", "1.0", "--out", str(path)]) == 0
+    video = tmp_path / "rec.mp4"
+    assert msx_main.main(["servo", "--sim", "--path", str(path), "--log", str(tmp_path / "s.h5"), "--seconds", "0.5",
+                          "--record-video", str(video)]) == 0
+    (labels_file,) = glob.glob(str(tmp_path / "rec.labels.h5"))
+    assert read_labels(labels_file).video_fingerprint == video_fingerprint(video)

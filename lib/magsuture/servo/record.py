@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.formats.labels import TissuePolygon, VideoLabels, write_labels
+from magsuture.formats.labels import TissuePolygon, VideoLabels, video_fingerprint, write_labels
 from magsuture.frames import NEEDLE_LENGTH_MM, needle_endpoints
 from magsuture.sim.render import end_hidden_by_tissue
 from magsuture.sim.video import labels_path_for
@@ -123,6 +123,8 @@ class RecordingSource:
                 size = self._writer.size
                 self._writer.close()
                 if self.scene is not None:
-                    write_labels(labels_path_for(self.path), self._labels(size))
+                    labels = self._labels(size)
+                    labels.video_fingerprint = video_fingerprint(self.path)  # as msx simulate's: eval refuses another clip
+                    write_labels(labels_path_for(self.path), labels)
         finally:
             self.source.close()
