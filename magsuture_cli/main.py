@@ -96,8 +96,22 @@ _USER_ERRNOS = {errno.ENOENT, errno.EACCES, errno.EPERM, errno.EISDIR, errno.ENO
                 errno.EEXIST, errno.ENAMETOOLONG, errno.EDQUOT}
 
 
+_first_stop: list[Interrupted] = []
+"""The stop signal this run received first; while it is handled, later ones wait."""
+
+
 def _raise_interrupted(signum, frame) -> None:
-    raise Interrupted(signum)
+    if _first_stop:
+        # A second signal (Ctrl-C pressed again, a SIGTERM behind a SIGHUP) must not cut short
+        # the stop the first one began: raised inside an except or finally clause it would skip
+        # the rest of it, the coils' zeroing included. Only SIGKILL ends msx without that stop.
+        name = Interrupted(signum).signal_name
+        os.write(2, f"msx: {name} received while stopping for {_first_stop[0].signal_name}; "
+                    "finishing the stop (coils zeroed, files closed) first\n".encode())
+        return
+    exc = Interrupted(signum)
+    _first_stop.append(exc)
+    raise exc
 
 
 def install_stop_handlers() -> None:
@@ -109,6 +123,7 @@ def install_stop_handlers() -> None:
     """
     import signal
 
+    _first_stop.clear()
     for name in STOP_SIGNALS:
         signum = getattr(signal, name, None)
         if signum is None:  # not on this platform
