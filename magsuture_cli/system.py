@@ -32,6 +32,7 @@ def command() -> None:
         lines.append(f"threads    {torch.get_num_threads()} (torch intra-op), {__import__('os').cpu_count()} CPUs")
         cpu_caps = getattr(torch.backends.cpu, "get_cpu_capability", lambda: "unknown")()
         lines.append(f"cpu isa    {cpu_caps}")
+        lines.append(f"cpu bf16   {_bf16_line()}")
     except ImportError:
         lines.append("torch      not installed")
     try:
@@ -42,3 +43,13 @@ def command() -> None:
         lines.append("onnxrt     not installed")
     for line in lines:
         click.echo(line)
+
+
+def _bf16_line() -> str:
+    """Whether this CPU runs bf16 natively, which decides what ``msx train --amp`` does on it."""
+    from magsuture.nn.cpu import native_bf16_flags
+
+    flags = native_bf16_flags()
+    if flags:
+        return f"native ({', '.join(flags)}): train --amp uses bf16 autocast"
+    return "not native (no amx_bf16 or avx512_bf16): train --amp trains in fp32"

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import click
 
+from magsuture_cli._common import Number
+
+_COUNT = Number(1, integer=True)
+_INDEX = Number(0, integer=True)
+
 
 @click.command("train")
 @click.argument("dataset", required=False, type=click.Path(dir_okay=False))
@@ -11,25 +16,29 @@ import click
 @click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
               help="YAML whose keys mirror these options (preset, epochs, batch_size, lr, folds, fold, test_videos, seed, "
                    "threads, device, amp, encoder_weights, init_from, max_steps, augment: {...}, loss: {...}); flags override it.")
-@click.option("--preset", default=None, help="Network configuration: paper (smp Unet mobilenet_v2), fast, tiny.  [default: paper]")
-@click.option("--epochs", type=int, default=None, help="Epochs.  [default: 20]")
-@click.option("--batch-size", type=int, default=None, help="Batch size.  [default: 4]")
-@click.option("--lr", type=float, default=None, help="Learning rate.  [default: 1e-4]")
+@click.option("--preset", type=click.Choice(["paper", "fast", "tiny"]), default=None,
+              help="Network configuration: paper (smp Unet mobilenet_v2), fast, tiny.  "
+                   "[default: the --init-from model's (or the resumed run's), else paper]")
+@click.option("--epochs", type=_COUNT, default=None, help="Epochs.  [default: 20]")
+@click.option("--batch-size", type=_COUNT, default=None, help="Batch size.  [default: 4]")
+@click.option("--lr", type=Number(0, 10, min_open=True), default=None, help="Learning rate.  [default: 1e-4]")
 @click.option("--optimizer", type=click.Choice(["rmsprop", "adam"]), default=None, help="RMSprop (the paper's) or Adam.  [default: rmsprop]")
-@click.option("--mask-bce-weight", type=float, default=None,
+@click.option("--mask-bce-weight", type=Number(0, 1000), default=None,
               help="Weight of a per-pixel BCE on the mask beside the dice (config: loss.mask_bce_weight).  [default: 0, the paper's loss]")
-@click.option("--max-steps", type=int, default=None, help="Stop after this many optimiser steps (time-boxed runs).")
-@click.option("--folds", type=int, default=None, help="K of leave-k-out cross-validation by video (0: no test set).")
-@click.option("--fold", type=int, default=None, help="Which fold is held out (0..K-1).  [default: 0]")
+@click.option("--max-steps", type=_COUNT, default=None, help="Stop after this many optimiser steps (time-boxed runs).")
+@click.option("--folds", type=_INDEX, default=None, help="K of leave-k-out cross-validation by video (0: no test set).")
+@click.option("--fold", type=_INDEX, default=None, help="Which fold is held out (0..K-1).  [default: 0]")
 @click.option("--test-videos", multiple=True, help="Hold out these videos (names as in the dataset); repeatable.")
-@click.option("--seed", type=int, default=None, help="Seed of shuffling, augmentation and initialisation.  [default: 0]")
-@click.option("--threads", type=int, default=None, help="CPU threads for torch.")
+@click.option("--seed", type=Number(0, integer=True), default=None, help="Seed of shuffling, augmentation and initialisation.  [default: 0]")
+@click.option("--threads", type=Number(1, 1024, integer=True), default=None, help="CPU threads for torch.")
 @click.option("--device", default=None, help="auto (CUDA when present), cpu, cuda, cuda:N.  [default: auto]")
-@click.option("--amp/--no-amp", default=None, help="Mixed precision (fp16 on CUDA, bf16 on CPU).")
+@click.option("--amp/--no-amp", default=None,
+              help="Mixed precision: fp16 on CUDA, bf16 on a CPU with native bf16 (AMX or AVX512-BF16; elsewhere fp32, with a notice).")
 @click.option("--encoder-weights", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Local torchvision-format ImageNet MobileNetV2 state_dict to start the encoder from.")
-@click.option("--init-from", type=click.Path(file_okay=False, exists=True), default=None,
-              help="Start from the weights of this model directory (fine-tuning; the network must match). Fresh optimiser and step count.")
+@click.option("--init-from", default=None,
+              help="Start from the weights of this model directory or model name, e.g. msx-fast-sim (fine-tuning: the "
+                   "network and input size are the model's). Fresh optimiser and step count.")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
 @click.option("--import-smp", "import_smp", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Instead of training: convert a segmentation_models_pytorch checkpoint of Unet('mobilenet_v2') into --out.")
@@ -53,12 +62,13 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
     if import_smp:
         from magsuture.nn.io import import_smp_checkpoint
 
+        _check_out_folder(out, [import_smp])
         path = import_smp_checkpoint(import_smp, out)
         click.echo(f"wrote msx model directory {path} from {import_smp}")
         return
     if not dataset:
         raise click.UsageError("give a DATASET (dataset.h5 from msx build-masks), or --import-smp")
-    from magsuture.nn.train import TrainConfig, read_train_config, train_model
+    from magsuture.nn.train import TrainConfig, read_train_config, resolve_network, train_model
 
     from magsuture_cli._common import progress_bar
 
@@ -70,7 +80,8 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
         if value is None or (key == "test_videos" and not value):
             continue
         values[key] = tuple(value) if key == "test_videos" else value
-    config = TrainConfig.from_dict(values, source=config_file or "options")
+    config = resolve_network(TrainConfig.from_dict(values, source=config_file or "options"), out, resume=resume)
+    _check_out_folder(out, [dataset, config_file, config.encoder_weights, config.init_from])
     import torch
 
     device = ("cuda" if torch.cuda.is_available() else "cpu") if config.device == "auto" else config.device
@@ -86,3 +97,13 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
         click.echo("held-out: " + json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in overall.items()}))
     elif not result.test_videos:
         click.echo("no held-out videos (use --folds K or --test-videos): no metrics", err=True)
+
+
+def _check_out_folder(out: str, inputs: list) -> None:
+    """Refuse an --out folder that is one of the inputs (the --init-from model above all: training would replace it)."""
+    from magsuture.errors import InputError
+    from magsuture.formats.outputs import same_file
+
+    for inp in inputs:
+        if inp is not None and same_file(out, inp):
+            raise InputError(f"--out {out}: is also an input of this command ({inp}); choose another folder")

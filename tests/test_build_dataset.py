@@ -137,3 +137,97 @@ def test_each_sample_holds_its_own_frame(tmp_path, clip):
             s = r.sample(i)
             np.testing.assert_array_equal(s["image"], expected[int(s["frame"])])
         assert len({r.sample(i)["mask"].tobytes() for i in range(len(r))}) > 1
+
+
+# -- issue #29: options, defaults, outputs ------------------------------------------------
+
+@pytest.mark.parametrize("option, value", [("--fps", "nan"), ("--fps", "-1"), ("--fps", "inf"), ("--size", "0"), ("--size", "-32"),
+                                           ("--size", "32000"), ("--size", "nan"), ("--preview", "-3"), ("--seed", "-1")])
+def test_cli_refuses_bad_numbers_by_option(tmp_path, clip, capsys, option, value):
+    out = tmp_path / "d.h5"
+    assert main(["build-masks", str(clip.labels), "--out", str(out), option, value]) == 2
+    err = capsys.readouterr().err
+    assert f"Invalid value for '{option}'" in err and "internal error" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_build_config_refuses_sizes_and_rates_out_of_range():
+    from magsuture.errors import ConfigError
+
+    for bad in ({"size": 32000}, {"size": 0}, {"size": 100}, {"size": 64.5}, {"fps": float("nan")}, {"fps": -1.0}, {"fps": float("inf")}):
+        with pytest.raises(ConfigError, match="build-masks"):
+            BuildConfig(**bad)
+    assert BuildConfig(fps=None).fps is None and BuildConfig(size=2048).size == 2048
+
+
+def test_default_size_is_the_shipped_models_input():
+    from pathlib import Path
+
+    from magsuture.models_dir import DEFAULT_MODEL_NAME, resolve_model_dir
+    from magsuture.nn.io import read_model_card
+    from magsuture_cli import build_masks
+
+    card = read_model_card(resolve_model_dir(DEFAULT_MODEL_NAME))
+    size = {p.name: p.default for p in build_masks.command.params}["size"]
+    assert size == BuildConfig().size == card.input_size[0] == 256
+    assert (build_masks.MIN_SIZE, build_masks.MAX_SIZE) == __import__("magsuture.build_dataset", fromlist=["x"]).SIZE_RANGE
+    assert Path(build_masks.__file__).exists()
+
+
+def test_out_that_is_an_input_or_another_kind_is_refused(tmp_path, clip, capsys):
+    import shutil
+
+    labels = tmp_path / "x.labels.h5"
+    shutil.copy(clip.labels, labels)
+    shutil.copy(clip.video, tmp_path / clip.video.name)
+    before = labels.read_bytes()
+    assert main(["build-masks", str(labels), "--out", str(labels), "--size", "64"]) == 1
+    assert "is also an input" in capsys.readouterr().err
+    other = tmp_path / "other.labels.h5"
+    shutil.copy(clip.labels, other)
+    assert main(["build-masks", str(labels), "--out", str(other), "--size", "64"]) == 1
+    assert "holds a 'labels' file" in capsys.readouterr().err
+    assert main(["build-masks", str(labels), "--out", str(tmp_path / "d.h5"), "--size", "64", "--preview", "2", "--preview-dir", str(labels)]) in (1, 2)
+    assert "--preview-dir" in capsys.readouterr().err
+    # The default preview folder (OUT stem + _preview) is checked too.
+    (tmp_path / "d_preview").write_text("a file, not a folder")
+    assert main(["build-masks", str(labels), "--out", str(tmp_path / "d.h5"), "--size", "64", "--preview", "2"]) == 1
+    assert "d_preview: exists and is a file" in capsys.readouterr().err
+    (tmp_path / "d_preview").unlink()
+    assert labels.read_bytes() == before and other.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["x.labels.h5", "other.labels.h5", clip.video.name])
+
+
+def test_preview_of_a_missing_dataset_leaves_no_folder(tmp_path, capsys):
+    assert main(["build-masks", "--out", str(tmp_path / "none.h5"), "--preview", "3"]) == 1
+    assert "none.h5: no such file" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_progress_lines_when_stderr_is_no_terminal(tmp_path, clip):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MSX_PROGRESS_S": "0", "OPENBLAS_NUM_THREADS": "1"}
+    out = subprocess.run([sys.executable, "-m", "magsuture_cli.main", "build-masks", str(clip.labels), "--out", str(tmp_path / "d.h5"),
+                          "--size", "64", "--fps", "0"], capture_output=True, text=True, timeout=120, env=env)
+    assert out.returncode == 0, out.stderr
+    lines = [line for line in out.stderr.splitlines() if line.startswith("build-masks: ")]
+    assert len(lines) >= clip.n_frames // 2 and "samples/s" in lines[-1]
+    assert f"{clip.n_frames}/{clip.n_frames} samples" in lines[-1]
+
+
+def test_large_samples_are_written_in_small_batches(tmp_path):
+    """The writer's queue holds about FLUSH_BYTES of images whatever their size (the 32,000 px OOM of #29)."""
+    from magsuture.formats.dataset import FLUSH_BYTES, DatasetWriter
+
+    size = 1024
+    with DatasetWriter(tmp_path / "d.h5", size=size) as w:
+        vi = w.add_video("v.mp4", "v.labels.h5", "A")
+        for k in range(6):
+            w.add_sample(image=np.zeros((size, size, 3), np.uint8), mask=np.zeros((size, size), np.uint8), bits=np.zeros(4),
+                         theta=0.0, present=True, video_index=vi, frame=k, category="A")
+            assert len(w._buffers["samples"]) * 4 * size * size <= FLUSH_BYTES
+    with DatasetReader(tmp_path / "d.h5") as r:
+        assert len(r) == 6

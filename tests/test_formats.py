@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -773,3 +774,136 @@ def test_stream_rows_are_copied_when_queued(tmp_path):
     with DatasetReader(tmp_path / "d.h5") as r:
         assert [int(r.sample(k)["image"][0, 0, 0]) for k in range(5)] == [0, 1, 2, 3, 4]
         assert [int(r.sample(k)["mask"][0, 0]) for k in range(5)] == [0, 1, 0, 1, 0]
+
+
+# -- truncated and corrupt HDF5 files (issue #29 items 5 and 11) ---------------------
+
+def _stream_files(tmp_path: Path) -> dict[str, Path]:
+    """A closed dataset.h5, poses.h5 and servo.h5, as their writers leave them."""
+    ds = tmp_path / "d.dataset.h5"
+    with DatasetWriter(ds, size=32) as w:
+        vi = w.add_video("v.mp4", "v.labels.h5", "A")
+        for k in range(6):
+            w.add_sample(image=np.full((32, 32, 3), k, np.uint8), mask=np.zeros((32, 32), np.uint8), bits=np.zeros(4),
+                         theta=0.0, present=True, video_index=vi, frame=k, category="A")
+    poses = tmp_path / "run.poses.h5"
+    with PosesWriter(poses, status_names={0: "ok"}, stage_names=STAGES) as w:
+        for i in range(40):
+            w.write(**_pose_row(i))
+    servo = tmp_path / "run.servo.h5"
+    with ServoLogWriter(servo, stage_names=["total"], status_names={0: "ok"}) as w:
+        for k in range(40):
+            w.tick(tick=k, t_s=0.05 * k, tip_ref_mm=[0.1 * k, 0.0], status=0, stage_ms=[1.0])
+    return {"dataset": ds, "poses": poses, "servo": servo}
+
+
+def _cut(path: Path, n_bytes: int, name: str) -> Path:
+    out = path.with_name(name)
+    out.write_bytes(path.read_bytes()[:n_bytes])
+    return out
+
+
+# Each reader runs in a child process with a timeout: before the fix, reading a cut file spun
+# inside HDF5's SWMR retries for hours, deaf to Ctrl-C, which would hang the test run itself.
+_READ_EACH = textwrap.dedent(
+    """
+    import sys
+    from magsuture.errors import MsxError
+    from magsuture.formats.dataset import DatasetReader
+    from magsuture.formats.poses import read_poses
+    from magsuture.formats.servo_log import read_servo_log
+
+    readers = {"dataset": lambda p: DatasetReader(p).close(), "poses": read_poses, "servo": read_servo_log}
+    for arg in sys.argv[1:]:
+        kind, path = arg.split("=", 1)
+        try:
+            readers[kind](path)
+            print("READ", path)
+        except MsxError as exc:
+            print("REFUSED", exc)
+    """
+)
+
+
+def _read_in_child(items: list[tuple[str, Path]], timeout: float = 60) -> list[str]:
+    out = subprocess.run([sys.executable, "-c", _READ_EACH, *(f"{k}={p}" for k, p in items)],
+                         capture_output=True, text=True, timeout=timeout)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout.splitlines()
+
+
+def test_superblock_end_of_file_is_the_size_of_a_closed_file(tmp_path):
+    from magsuture.formats.h5common import h5_truncation, superblock_eof
+
+    for path in _stream_files(tmp_path).values():
+        assert superblock_eof(path) == path.stat().st_size
+        assert h5_truncation(path) is None
+    text = tmp_path / "notes.h5"
+    text.write_text("not HDF5\n")
+    assert superblock_eof(text) is None and h5_truncation(text) is None
+
+
+def test_truncated_h5_files_are_refused_at_once_naming_the_file(tmp_path):
+    items = []
+    for kind, path in _stream_files(tmp_path).items():
+        size = path.stat().st_size
+        for frac in (0.3, 0.6, 0.9):
+            items.append((kind, _cut(path, int(size * frac), f"{kind}_{frac}.h5")))
+    lines = _read_in_child(items)
+    assert len(lines) == len(items)
+    for (kind, path), line in zip(items, lines):
+        expected = f"{path}: truncated or corrupt HDF5 file ({path.stat().st_size} bytes, expected "
+        assert line.startswith("REFUSED ") and expected in line, (kind, line)
+
+
+def test_killed_writer_file_cut_or_damaged_is_refused_at_once(tmp_path):
+    """A killed stream writer's file (open-for-write flag set) stays readable; cut or damaged, it is refused quickly."""
+    p = tmp_path / "killed.poses.h5"
+    proc = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(p)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().startswith("flushed")
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+        proc.stdout.close()
+        proc.stderr.close()
+    with pytest.raises(OSError, match="open for write"):
+        h5py.File(p, "r")  # the flag this test is about
+    data = p.read_bytes()
+    cut = tmp_path / "cut.poses.h5"
+    cut.write_bytes(data[: len(data) // 2])
+    # Damage the checksummed index blocks of the tables' chunks (extensible array index blocks,
+    # signature "EAIB"): SWMR reads retry a bad checksum, with doubling sleeps, 100 times by default.
+    damaged = tmp_path / "damaged.poses.h5"
+    spoilt = bytearray(data)
+    starts = [m.start() for m in re.finditer(rb"EAIB", data)]
+    assert starts
+    for at in starts:
+        spoilt[at + 6:at + 14] = b"\xff" * 8
+    damaged.write_bytes(bytes(spoilt))
+    lines = _read_in_child([("poses", p), ("poses", cut), ("poses", damaged)])
+    assert lines[0] == f"READ {p}"
+    assert lines[1].startswith(f"REFUSED {cut}: truncated or corrupt HDF5 file ({len(data) // 2} bytes, expected {len(data)})")
+    assert lines[2].startswith(f"REFUSED {damaged}: ") and "corrupt" in lines[2]
+
+
+def test_cli_names_a_truncated_file_in_one_line(tmp_path):
+    """msx eval (poses.h5, servo.h5, --dataset) and msx train on cut files: one line naming the file, exit 1."""
+    files = _stream_files(tmp_path)
+    cut = {k: _cut(p, p.stat().st_size // 2, f"cut_{p.name}") for k, p in files.items()}
+    model = Path(__file__).resolve().parents[1] / "models" / "msx-fast-sim"
+    runs = [
+        (["eval", str(cut["poses"]), "--out", str(tmp_path / "r1")], cut["poses"]),
+        (["eval", str(cut["servo"]), "--out", str(tmp_path / "r2")], cut["servo"]),
+        (["eval", "--model", str(model), "--dataset", str(cut["dataset"]), "--out", str(tmp_path / "r3")], cut["dataset"]),
+        (["train", str(cut["dataset"]), "--out", str(tmp_path / "run"), "--preset", "tiny", "--max-steps", "1"], cut["dataset"]),
+    ]
+    for args, path in runs:
+        out = subprocess.run([sys.executable, "-m", "magsuture_cli.main", *args], capture_output=True, text=True, timeout=120,
+                             env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+        errors = [line for line in out.stderr.splitlines() if line.startswith("msx: ")]
+        assert out.returncode == 1, (args, out.stderr[-1500:])
+        assert errors == [f"msx: error: {path}: truncated or corrupt HDF5 file ({path.stat().st_size} bytes, "
+                          f"expected {files[next(k for k, v in cut.items() if v == path)].stat().st_size})"], out.stderr
+    assert not (tmp_path / "run").exists()

@@ -214,3 +214,30 @@ def test_import_refusals(tmp_path):
     torch.save({"epoch": 3}, nothing)
     with pytest.raises(FormatError, match="nothing.pth: holds no tensors"):
         import_smp_checkpoint(nothing, tmp_path / "out")
+
+
+def test_import_of_a_file_that_is_no_checkpoint_names_it(tmp_path):
+    """Issue #29: a text file, an HDF5 file or a damaged pickle is one line naming the file, not a KeyError."""
+    import pickle
+    import subprocess
+    import sys
+
+    text = tmp_path / "text.h5"
+    text.write_text("hello\n")
+    h5 = tmp_path / "data.h5"
+    import h5py
+
+    with h5py.File(h5, "w") as f:
+        f["x"] = [1, 2]
+    damaged = tmp_path / "damaged.pt"
+    damaged.write_bytes(pickle.dumps({"a": 1})[:-3] + b"garbage")
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    for path, what in ((text, "is a text file"), (h5, "is an HDF5 file"), (damaged, "cannot be read"), (empty, "is an empty file")):
+        with pytest.raises(FormatError, match=f"{path.name}: {what}"):
+            import_smp_checkpoint(path, tmp_path / "out")
+        out = subprocess.run([sys.executable, "-m", "magsuture_cli.main", "train", "--import-smp", str(path), "--out", str(tmp_path / "out")],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 1 and out.stderr.startswith(f"msx: error: {path}: "), out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()

@@ -247,5 +247,5 @@ def test_load_encoder_weights_refusals(tmp_path):
         load_encoder_weights(MobileNetV2Encoder(), tmp_path / "absent.pth")
     garbage = tmp_path / "garbage.pth"
     garbage.write_bytes(b"not a torch file")
-    with pytest.raises(FormatError, match="garbage.pth: cannot be read"):
+    with pytest.raises(FormatError, match="garbage.pth: is a text file, not a torch.save file"):
         load_encoder_weights(MobileNetV2Encoder(), garbage)

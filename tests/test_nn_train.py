@@ -152,3 +152,117 @@ def test_optimizer_choice_is_validated():
     assert TrainConfig(optimizer="adam").optimizer == "adam"
     with pytest.raises(ConfigError, match="optimizer"):
         TrainConfig(optimizer="sgd")
+
+
+# -- issue #29: options, the shipped model's defaults, what a failure leaves, --amp -----------
+
+def _msx(*args, env=None, timeout=180):
+    import os
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "magsuture_cli.main", *args], capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1", **(env or {})})
+
+
+@pytest.mark.parametrize("option, value", [("--lr", "nan"), ("--lr", "0"), ("--epochs", "0"), ("--batch-size", "-1"), ("--max-steps", "0"),
+                                           ("--threads", "0"), ("--fold", "-1"), ("--folds", "-2"), ("--seed", "-1"),
+                                           ("--mask-bce-weight", "nan"), ("--preset", "huge")])
+def test_cli_refuses_bad_numbers_by_option(tmp_path, capsys, option, value):
+    from magsuture_cli.main import main
+
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
+    assert main(["train", str(ds), "--out", str(tmp_path / "run"), option, value]) == 2
+    err = capsys.readouterr().err
+    assert f"Invalid value for '{option}'" in err and "internal error" not in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_init_from_takes_the_models_network_and_accepts_a_name(tmp_path, monkeypatch):
+    from magsuture.nn.train import resolve_network
+
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=2, per_video=2)
+    train_model(ds, tmp_path / "models" / "mine", TrainConfig(preset="tiny", max_steps=1, batch_size=2))
+    monkeypatch.setenv("MSX_MODELS", str(tmp_path / "models"))
+    # No preset: the model's, from its card; a name under MSX_MODELS works like --model's.
+    result = train_model(ds, tmp_path / "tuned", TrainConfig(init_from="mine", max_steps=1, batch_size=2))
+    assert result.steps == 1
+    assert read_model_card(tmp_path / "tuned").card["training"]["preset"] == "tiny"
+    # A resumed run keeps its own network without --preset.
+    assert train_model(ds, tmp_path / "tuned", TrainConfig(max_steps=2, batch_size=2), resume=True).steps == 2
+    monkeypatch.delenv("MSX_MODELS")
+    shipped = resolve_network(TrainConfig(init_from="msx-fast-sim"), tmp_path / "x")
+    assert shipped.preset == "fast" and shipped.net_config(256) == read_model_card(shipped.init_from).config
+    assert resolve_network(TrainConfig(), tmp_path / "x").preset == "paper"
+    with pytest.raises(InputError, match="--init-from nosuchmodel: no such model"):
+        resolve_network(TrainConfig(init_from="nosuchmodel"), tmp_path / "x")
+
+
+def test_init_from_the_shipped_model_names_the_size_to_build(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2, size=64)
+    out = _msx("train", str(ds), "--out", str(tmp_path / "run"), "--init-from", "msx-fast-sim", "--max-steps", "1")
+    assert out.returncode == 1, out.stderr
+    errors = [line for line in out.stderr.splitlines() if line.startswith("msx: ")]
+    assert len(errors) == 1 and "holds 64 px samples" in errors[0] and "msx build-masks --size 256" in errors[0], out.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_refused_run_leaves_no_out_folder(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=2, per_video=2)
+    with pytest.raises(InputError, match="test-videos"):
+        train_model(ds, tmp_path / "run", TrainConfig(preset="tiny", max_steps=1, test_videos=("nope.mp4",)))
+    train_model(ds, tmp_path / "tiny", TrainConfig(preset="tiny", max_steps=1, batch_size=2))
+    with pytest.raises(InputError, match="init-from.*encoder_width"):
+        train_model(ds, tmp_path / "run", TrainConfig(preset="tiny", encoder_width=0.5, max_steps=1, init_from=str(tmp_path / "tiny")))
+    assert not (tmp_path / "run").exists()
+
+
+def test_out_that_is_the_init_from_model_is_refused(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
+    train_model(ds, tmp_path / "m", TrainConfig(preset="tiny", max_steps=1, batch_size=2))
+    before = (tmp_path / "m" / "weights.pt").read_bytes()
+    out = _msx("train", str(ds), "--out", str(tmp_path / "m"), "--init-from", str(tmp_path / "m"), "--max-steps", "1")
+    assert out.returncode == 1 and "--out" in out.stderr and "is also an input" in out.stderr, out.stderr
+    assert (tmp_path / "m" / "weights.pt").read_bytes() == before
+
+
+def test_amp_on_a_cpu_without_native_bf16_trains_in_fp32_with_a_notice(tmp_path, monkeypatch, caplog):
+    import magsuture.nn.train as train_module
+
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
+    cfg = TrainConfig(preset="tiny", max_steps=1, batch_size=2, amp=True, device="cpu")
+    monkeypatch.setattr(train_module, "has_native_bf16", lambda: False)
+    with caplog.at_level("WARNING", logger="magsuture.nn.train"):
+        train_model(ds, tmp_path / "fp32", cfg)
+    notices = [r.getMessage() for r in caplog.records if "bf16" in r.getMessage()]
+    assert len(notices) == 1 and "fp32" in notices[0]
+    assert read_model_card(tmp_path / "fp32").card["training"]["amp"] is False
+    caplog.clear()
+    monkeypatch.setattr(train_module, "has_native_bf16", lambda: True)
+    with caplog.at_level("WARNING", logger="magsuture.nn.train"):
+        train_model(ds, tmp_path / "bf16", cfg)
+    assert not [r for r in caplog.records if "bf16" in r.getMessage()]
+    assert read_model_card(tmp_path / "bf16").card["training"]["amp"] is True
+
+
+def test_native_bf16_is_read_from_the_cpu_flags(tmp_path):
+    from magsuture.nn.cpu import cpu_flags, has_native_bf16, native_bf16_flags
+
+    assert not has_native_bf16(frozenset({"avx2", "fma"}))
+    assert native_bf16_flags(frozenset({"avx2", "amx_bf16", "avx512_bf16"})) == ("amx_bf16", "avx512_bf16")
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse2 avx2 fma\n")
+    assert cpu_flags(str(info)) == frozenset({"fpu", "sse2", "avx2", "fma"})
+    assert cpu_flags(str(tmp_path / "none")) == frozenset()
+    out = _msx("system")
+    assert out.returncode == 0 and any(line.startswith("cpu bf16") for line in out.stdout.splitlines()), out.stdout
+
+
+def test_progress_lines_when_stderr_is_no_terminal(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=4)
+    out = _msx("train", str(ds), "--out", str(tmp_path / "run"), "--preset", "tiny", "--max-steps", "3", "--batch-size", "2",
+               "--threads", "1", env={"MSX_PROGRESS_S": "0"})
+    assert out.returncode == 0, out.stderr
+    lines = [line for line in out.stderr.splitlines() if line.startswith("train: ")]
+    assert any(line.startswith("train: 3/3 steps") for line in lines), out.stderr
+    assert all(k in lines[-1] for k in ("steps/s", "ETA", "loss")), lines[-1]

@@ -10,6 +10,7 @@ of frames never sit in memory and an interrupted run leaves nothing half-written
 from __future__ import annotations
 
 import logging
+import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from magsuture.errors import InputError
+from magsuture.errors import ConfigError, InputError
 from magsuture.formats.common import atomic_path
 from magsuture.formats.dataset import DatasetWriter
 from magsuture.formats.labels import CATEGORIES, VideoLabels, read_labels
@@ -26,9 +27,12 @@ from magsuture.localize.preprocess import Preprocessor
 from magsuture.masks import label_bits, needle_mask, uncertain_mask_frames
 from magsuture.video import VideoFileSource
 
-__all__ = ["BuildConfig", "BuildSummary", "resolve_video", "frame_stride", "build_dataset", "draw_sample_preview"]
+__all__ = ["SIZE_RANGE", "BuildConfig", "BuildSummary", "resolve_video", "frame_stride", "build_dataset", "draw_sample_preview"]
 
 log = logging.getLogger(__name__)
+
+SIZE_RANGE = (32, 2048)
+"""Network input sides build-masks accepts: at 2048 px a sample is 16 MB; far larger ones exhaust memory."""
 
 
 @dataclass(frozen=True)
@@ -38,16 +42,29 @@ class BuildConfig:
     Attributes
     ----------
     size : int
-        Network input side in pixels (the paper's 512).
+        Network input side in pixels: a multiple of 32 within :data:`SIZE_RANGE`; the
+        shipped model's 256 by default (the paper's network takes 512).
     fps : float or None
-        Keep about this many frames per second of video (paper: 4); None keeps all.
+        Keep about this many frames per second of video (paper: 4); None or 0 keeps all.
     skip_bad : bool
         Warn and skip bad frames or videos instead of stopping.
+
+    Raises
+    ------
+    ConfigError
+        A size or frame rate out of range (NaN included).
     """
 
-    size: int = 512
+    size: int = 256
     fps: float | None = 4.0
     skip_bad: bool = False
+
+    def __post_init__(self) -> None:
+        lo, hi = SIZE_RANGE
+        if isinstance(self.size, bool) or not isinstance(self.size, (int, np.integer)) or not lo <= self.size <= hi or self.size % 32:
+            raise ConfigError(f"build-masks: size must be a multiple of 32 from {lo} to {hi} (the network input), got {self.size!r}")
+        if self.fps is not None and not (isinstance(self.fps, (int, float)) and math.isfinite(self.fps) and self.fps >= 0):
+            raise ConfigError(f"build-masks: fps must be a finite number >= 0 (0 or None keeps every frame), got {self.fps!r}")
 
 
 @dataclass

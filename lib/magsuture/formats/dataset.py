@@ -35,6 +35,8 @@ __all__ = ["KIND", "VERSION", "sample_table", "VIDEOS_TABLE", "DatasetWriter", "
 
 KIND = "dataset"
 VERSION = 1
+FLUSH_BYTES = 64 << 20
+"""Bytes of queued image and mask rows after which :class:`DatasetWriter` writes them out."""
 
 VIDEOS_TABLE = Table(
     "videos",
@@ -85,8 +87,9 @@ class DatasetWriter(StreamWriter):
             "image": np.array(image, copy=True), "mask": np.array(mask, copy=True), "bits": np.asarray(bits, np.uint8), "theta": theta, "present": present,
             "video_index": video_index, "frame": frame, "category": category.encode(),
         })
-        # Image rows are large: write them out in small batches, not once a second.
-        if len(self._buffers["samples"]) >= 32:
+        # Image rows are large: write them out in small batches, not once a second, and
+        # in fewer rows the larger they are, so the queue stays near FLUSH_BYTES whatever the size.
+        if len(self._buffers["samples"]) >= max(1, min(32, FLUSH_BYTES // (4 * self.size * self.size))):
             self.flush()
 
 
@@ -137,12 +140,19 @@ class DatasetReader:
         return self._n
 
     def sample(self, i: int) -> dict[str, Any]:
-        """Sample ``i``: image (S,S,3) uint8 RGB, mask (S,S) uint8, bits (4,), theta, present, video_index, frame, category."""
-        return {
-            "image": self._f["samples/image"][i],
-            "mask": self._f["samples/mask"][i],
-            **{k: v[i] for k, v in self.columns.items()},
-        }
+        """Sample ``i``: image (S,S,3) uint8 RGB, mask (S,S) uint8, bits (4,), theta, present, video_index, frame, category.
+
+        Raises
+        ------
+        FormatError
+            The sample's image or mask cannot be read (a damaged file), naming the file and the sample.
+        """
+        try:
+            image, mask = self._f["samples/image"][i], self._f["samples/mask"][i]
+        except OSError as exc:  # a chunk with a bad checksum or that does not decompress
+            raise FormatError(f"{self.path}: sample {i} cannot be read ({exc}): truncated or corrupt HDF5 file; "
+                              "re-run msx build-masks") from None
+        return {"image": image, "mask": mask, **{k: v[i] for k, v in self.columns.items()}}
 
     @property
     def categories(self) -> np.ndarray:

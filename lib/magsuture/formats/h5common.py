@@ -11,7 +11,9 @@ and leaves an ordinary HDF5 file.
 
 from __future__ import annotations
 
+import functools
 import os
+import struct
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -26,6 +28,9 @@ from magsuture.formats.common import check_stamp, stamp
 
 __all__ = [
     "open_h5",
+    "open_swmr",
+    "superblock_eof",
+    "h5_truncation",
     "write_stamp",
     "read_attrs",
     "read_checked",
@@ -45,23 +50,160 @@ def compression_kwargs(shape_tail: tuple[int, ...] = (), chunk_rows: int = 256) 
 def open_h5(path: os.PathLike | str, kind: str) -> h5py.File:
     """Open an msx HDF5 file for reading, including one left by a killed stream writer.
 
+    A file shorter than its superblock says (an interrupted copy or download) is
+    refused before HDF5 sees it: opened in SWMR mode, which skips HDF5's own
+    end-of-file check, its reads would retry a failing checksum with doubling
+    sleeps, in C, for hours and deaf to Ctrl-C. Only a file whose "open for
+    write" flag is set (a writer killed mid-stream) is retried in SWMR mode,
+    and then with few metadata read attempts, so a corrupt one fails at once.
+
     Raises
     ------
     InputError
-        When the file is missing or is not HDF5.
+        When the file is missing, is not HDF5, or is truncated or corrupt.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file; expected a '{kind}' HDF5 file")
+    _refuse_truncated(path)
     try:
         return h5py.File(path, "r")
     except OSError as first:
+        message = str(first)
+        if "truncated" in message:
+            raise InputError(f"{path}: truncated or corrupt HDF5 file ({_sizes_of(message, path)})") from None
+        if not _left_open_for_write(message):
+            raise InputError(f"{path}: not a readable HDF5 file ({first}); expected a '{kind}' file") from None
         try:
             # A writer killed in SWMR mode leaves the "open for write" flag set;
             # SWMR readers are allowed past it and see every flushed row.
-            return h5py.File(path, "r", swmr=True)
-        except OSError:
-            raise InputError(f"{path}: not a readable HDF5 file ({first}); expected a '{kind}' file") from None
+            return open_swmr(path)
+        except OSError as second:
+            raise InputError(f"{path}: truncated or corrupt HDF5 file ({second}); expected a '{kind}' file") from None
+
+
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+# Metadata reads in SWMR mode retry a bad checksum (a writer may be mid-write) with doubling
+# sleeps; a handful of attempts covers a live writer, and a dead file fails in microseconds.
+SWMR_READ_ATTEMPTS = 8
+
+
+def _sizes_of(message: str, path: Path) -> str:
+    """'N bytes, expected M' from HDF5's "truncated file: ..., stored_eof = M" error (else its message)."""
+    import re
+
+    found = re.search(r"stored_eof = (\d+)", message)
+    if not found:
+        return message
+    try:
+        size = path.stat().st_size  # HDF5's own "eof" counts from the base address, after any user block
+    except OSError:
+        return message
+    return f"{size} bytes, expected {found.group(1)}"
+
+
+def _left_open_for_write(message: str) -> bool:
+    """Whether HDF5's open error says the file's consistency flags are set (its writer never closed it)."""
+    return "already open for write" in message or "consistency flags" in message
+
+
+def superblock_eof(path: os.PathLike | str) -> int | None:
+    """The end-of-file address recorded in an HDF5 file's superblock, or None (not HDF5, unknown version).
+
+    HDF5 looks for its signature at byte 0, then 512, 1024, 2048 ... (after a user block).
+    """
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        offset = 0
+        while offset + 8 <= size:
+            f.seek(offset)
+            head = f.read(64)
+            if head[:8] == _HDF5_SIGNATURE:
+                break
+            offset = 512 if offset == 0 else 2 * offset
+        else:
+            return None
+    version = head[8] if len(head) > 8 else None
+    # Superblock layout (HDF5 file format spec, II.A): versions 0/1 keep the sizes at bytes 13/14
+    # and the addresses from byte 24 (28 for version 1); versions 2/3 at 9/10 and from byte 12.
+    if version in (0, 1):
+        offsets_size, first = (head[13] if len(head) > 13 else 0), 24 + 4 * version
+    elif version in (2, 3):
+        offsets_size, first = (head[9] if len(head) > 9 else 0), 12
+    else:
+        return None
+    fmt = {2: "<H", 4: "<I", 8: "<Q"}.get(offsets_size)
+    at = first + 2 * offsets_size  # base address, then free-space (v0/1) or extension (v2/3), then end of file
+    if fmt is None or len(head) < at + offsets_size:
+        return None
+    return int(struct.unpack_from(fmt, head, at)[0])
+
+
+def h5_truncation(path: os.PathLike | str) -> tuple[int, int] | None:
+    """``(size, expected)`` bytes when ``path`` is shorter than its superblock's end-of-file address, else None.
+
+    None too for a file that cannot be read or holds no HDF5 superblock (the open reports those).
+    """
+    try:
+        size, eof = Path(path).stat().st_size, superblock_eof(path)
+    except OSError:
+        return None
+    return (size, eof) if eof is not None and size < eof else None
+
+
+def _refuse_truncated(path: Path) -> None:
+    """Refuse a file shorter than the end-of-file address its superblock records."""
+    cut = h5_truncation(path)
+    if cut is not None:
+        raise InputError(f"{path}: truncated or corrupt HDF5 file ({cut[0]} bytes, expected {cut[1]})")
+
+
+def open_swmr(path: os.PathLike | str, *, locking: bool | None = None) -> h5py.File:
+    """Open ``path`` read-only in SWMR mode with few metadata read attempts (see :data:`SWMR_READ_ATTEMPTS`).
+
+    SWMR mode skips HDF5's end-of-file check: call it on a file :func:`h5_truncation`
+    passed (:func:`open_h5` does). ``locking`` False opens without HDF5's file lock.
+
+    Raises
+    ------
+    OSError
+        As h5py does.
+    """
+    fapl = h5py.h5p.create(h5py.h5p.FILE_ACCESS)
+    fapl.set_libver_bounds(h5py.h5f.LIBVER_EARLIEST, h5py.h5f.LIBVER_LATEST)
+    if locking is False:
+        fapl.set_file_locking(False, True)
+    setter = _metadata_read_attempts_setter()
+    if setter is not None:
+        setter(fapl.id, SWMR_READ_ATTEMPTS)
+    fid = h5py.h5f.open(os.fsencode(str(path)), h5py.h5f.ACC_RDONLY | h5py.h5f.ACC_SWMR_READ, fapl=fapl)
+    return h5py.File(fid)
+
+
+@functools.lru_cache(maxsize=None)
+def _metadata_read_attempts_setter():
+    """``H5Pset_metadata_read_attempts`` of the HDF5 library h5py runs on, or None where it cannot be found.
+
+    h5py does not wrap it; the library is already loaded in this process, so
+    ctypes reaches the same copy (found in /proc/self/maps) and its property lists.
+    """
+    import ctypes
+    import re
+
+    try:
+        with open("/proc/self/maps") as f:
+            paths = {line.split()[-1] for line in f if re.search(r"/libhdf5(-[0-9a-f]+)?\.so", line)}
+    except OSError:
+        return None
+    for lib_path in sorted(paths):
+        try:
+            fn = ctypes.CDLL(lib_path).H5Pset_metadata_read_attempts
+        except (OSError, AttributeError):
+            continue
+        fn.argtypes, fn.restype = [ctypes.c_int64, ctypes.c_uint], ctypes.c_int
+        return fn
+    return None
 
 
 def write_stamp(f: h5py.File, kind: str, version: int, extra: Mapping[str, Any] | None = None) -> None:
@@ -328,7 +470,10 @@ def read_table(
             raise FormatError(
                 f"{path}: '/{table.group}/{fld.name}' has dtype {ds.dtype}; expected {np.dtype(fld.dtype)}"
             )
-        out[fld.name] = ds[()]
+        try:
+            out[fld.name] = ds[()]
+        except OSError as exc:  # a bad checksum, a chunk that does not decompress
+            raise FormatError(f"{path}: '/{table.group}/{fld.name}' cannot be read ({exc}): truncated or corrupt HDF5 file") from None
     if out:
         n = min(len(v) for v in out.values())
         out = {k: v[:n] for k, v in out.items()}

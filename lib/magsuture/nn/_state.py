@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-import pickle
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -35,9 +35,13 @@ def load_tensor_file(path: Path, *, what: str, allow_pickle: bool = False) -> di
     """
     if not path.is_file():
         raise InputError(f"{path}: no such file; expected {what}")
+    _refuse_non_torch_file(path, what)
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=not allow_pickle)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError, AttributeError, ModuleNotFoundError) as exc:
+        with warnings.catch_warnings():
+            # torch warns of pickles it did not write (protocol 4 ...); whatever fails is said below, in one line.
+            warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+            obj = torch.load(path, map_location="cpu", weights_only=not allow_pickle)
+    except Exception as exc:  # noqa: BLE001 - unpickling a damaged file raises anything (KeyError, IndexError, struct.error ...)
         hint = "" if allow_pickle else (
             " (msx reads weights-only files: save model.state_dict() with torch.save, "
             "or pass allow_pickle if you trust the file)"
@@ -45,6 +49,32 @@ def load_tensor_file(path: Path, *, what: str, allow_pickle: bool = False) -> di
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         raise FormatError(f"{path}: cannot be read as {what}: {exc.__class__.__name__}: {first}{hint}") from None
     return unwrap_state_dict(obj, path, what=what)
+
+
+# How torch.save files begin: a zip archive (torch >= 1.6) or a pickle (the legacy format, protocol 2+).
+_ZIP_MAGIC = b"PK\x03\x04"
+_PICKLE_MAGIC = b"\x80"
+_KNOWN_OTHERS = ((b"\x89HDF\r\n\x1a\n", "an HDF5 file"), (b"\x89PNG", "a PNG image"), (b"\xff\xd8\xff", "a JPEG image"),
+                 (b"msx_format", "an msx YAML file"), (b"\x08", "an ONNX model or other protobuf"))
+
+
+def _refuse_non_torch_file(path: Path, what: str) -> None:
+    """Refuse, naming what it is, a file that cannot be a ``torch.save`` file by its first bytes."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+    except OSError:
+        return  # torch.load reports it
+    if head.startswith(_ZIP_MAGIC) or head.startswith(_PICKLE_MAGIC):
+        return
+    found = next((name for magic, name in _KNOWN_OTHERS if head.startswith(magic)), None)
+    if found is None:
+        found = "an empty file" if not head else ("a text file" if _is_text(head) else f"bytes {head[:4].hex()}...")
+    raise FormatError(f"{path}: is {found}, not a torch.save file; expected {what}")
+
+
+def _is_text(head: bytes) -> bool:
+    return all(32 <= b < 127 or b in b"\t\r\n" or b >= 0x80 for b in head)
 
 
 def unwrap_state_dict(obj: Any, path: os.PathLike | str, *, what: str) -> dict[str, torch.Tensor]:

@@ -32,11 +32,13 @@ from magsuture.formats.dataset import DatasetReader
 from magsuture.nn.augment import AugmentConfig, augment_sample, normalize_array
 from magsuture.nn.io import load_model, resolve_device, save_model
 from magsuture.nn.losses import LossConfig, needle_loss
-from magsuture.nn.model import NeedleNet, NetConfig, count_parameters, preset
+from magsuture.nn.cpu import has_native_bf16
+from magsuture.nn.model import PRESETS, NeedleNet, NetConfig, count_parameters, preset
 
 __all__ = [
     "TrainConfig",
     "read_train_config",
+    "resolve_network",
     "split_folds",
     "TrainResult",
     "train_model",
@@ -55,8 +57,9 @@ class TrainConfig:
 
     Attributes
     ----------
-    preset : str
+    preset : str or None
         Network configuration (:data:`magsuture.nn.model.PRESETS`), e.g. ``paper`` or ``fast``.
+        None takes the network of ``init_from``'s model (its card), else of the resumed run, else ``paper``.
     encoder_width, decoder_channels : optional
         Override the preset's.
     epochs, batch_size, lr : int, int, float
@@ -78,12 +81,15 @@ class TrainConfig:
     device : str
         ``auto`` (CUDA when present), ``cpu``, ``cuda``, ``cuda:1``...
     amp : bool
-        Mixed precision: fp16 autocast on CUDA, bf16 on CPU.
+        Mixed precision: fp16 autocast on CUDA, bf16 on a CPU with native bf16 (AMX or
+        AVX512-BF16; elsewhere bf16 is emulated, many times slower, so training stays fp32).
     encoder_weights : str or None
         A local torchvision-format ImageNet MobileNetV2 state_dict for the encoder.
     init_from : str or None
-        An msx model directory whose weights start the run (fine-tuning, e.g. the shipped
-        model on a lab's own labelled videos); its network must match this run's. The
+        An msx model directory, or a model's name under ``models/``
+        (:func:`magsuture.models_dir.resolve_model_dir`), whose weights start the run
+        (fine-tuning, e.g. the shipped model on a lab's own labelled videos); its network
+        must match this run's, its input size the dataset's. The
         optimiser, step and epoch start afresh. Ignored by ``resume`` (the checkpoint wins).
     eval_every : int
         Evaluate on the held-out videos every this many epochs (and at the end).
@@ -91,7 +97,7 @@ class TrainConfig:
         Save ``checkpoint.pt`` at least this often.
     """
 
-    preset: str = "paper"
+    preset: str | None = None
     encoder_width: float | None = None
     decoder_channels: tuple[int, ...] | None = None
     epochs: int = 20
@@ -130,7 +136,7 @@ class TrainConfig:
             overrides["encoder_width"] = self.encoder_width
         if self.decoder_channels is not None:
             overrides["decoder_channels"] = self.decoder_channels
-        return preset(self.preset, **overrides)
+        return preset(self.preset or "paper", **overrides)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -319,6 +325,77 @@ def _ddp_context() -> tuple[int, int, int]:
     return dist.get_rank(), world, int(os.environ.get("LOCAL_RANK", "0"))
 
 
+def _network_of_model(card: Any) -> dict[str, Any]:
+    """``preset`` (and width/channel overrides) that rebuild a model card's network."""
+    training = card.card.get("training") if isinstance(card.card.get("training"), Mapping) else {}
+    name = training.get("preset") if training.get("preset") in PRESETS else None
+    if name is None:  # an imported or hand-made model: the preset closest by width
+        name = next((n for n, c in PRESETS.items() if c.encoder_width == card.config.encoder_width), "paper")
+    values: dict[str, Any] = {"preset": name}
+    base = PRESETS[name]
+    if base.encoder_width != card.config.encoder_width:
+        values["encoder_width"] = card.config.encoder_width
+    if base.decoder_channels != card.config.decoder_channels:
+        values["decoder_channels"] = card.config.decoder_channels
+    return values
+
+
+def _network_of_run(out_dir: Path) -> dict[str, Any]:
+    """``preset`` (and overrides) recorded in a run directory's ``train_config.yaml``, or ``{}``."""
+    path = out_dir / "train_config.yaml"
+    if not path.is_file():
+        return {}
+    recorded = read_train_config(path)
+    return {k: recorded[k] for k in ("preset", "encoder_width", "decoder_channels") if recorded.get(k) is not None}
+
+
+def resolve_network(config: TrainConfig, out_dir: os.PathLike | str, *, resume: bool = False) -> TrainConfig:
+    """``config`` with ``init_from`` resolved to a model directory and ``preset`` filled in when None.
+
+    The network comes from, in turn: the options; the ``init_from`` model's card (so
+    fine-tuning the shipped ``fast`` model needs no ``--preset``); the resumed run's
+    ``train_config.yaml``; the paper's.
+
+    Raises
+    ------
+    InputError
+        ``init_from`` is neither a model directory nor a model's name.
+    """
+    changes: dict[str, Any] = {}
+    card = None
+    if config.init_from and not resume:
+        from magsuture.models_dir import models_root, resolve_model_dir
+        from magsuture.nn.io import read_model_card
+
+        try:
+            model_dir = resolve_model_dir(config.init_from)
+        except InputError:
+            raise InputError(f"--init-from {config.init_from}: no such model directory, nor a model's name under "
+                             f"{models_root()}") from None
+        card = read_model_card(model_dir)
+        changes["init_from"] = str(model_dir)
+    if config.preset is None:
+        found = _network_of_model(card) if card is not None else (_network_of_run(Path(out_dir)) if resume else {})
+        changes.update({k: v for k, v in found.items() if k == "preset" or getattr(config, k) is None})
+        changes.setdefault("preset", "paper")
+    return dataclasses.replace(config, **changes) if changes else config
+
+
+def _network_difference(a: NetConfig, b: NetConfig) -> str:
+    """'encoder_width 0.5 against 1.0, ...' for the fields where ``a`` and ``b`` differ."""
+    da, db = a.to_dict(), b.to_dict()
+    return ", ".join(f"{k} {da[k]} against {db[k]}" for k in da if da[k] != db[k])
+
+
+def _amp_for(device: torch.device, amp: bool) -> bool:
+    """Whether to autocast: always on CUDA; on a CPU only with native bf16, else fp32 and a notice."""
+    if not amp or device.type != "cpu" or has_native_bf16():
+        return amp
+    log.warning("--amp: this CPU has no native bf16 (AMX or AVX512-BF16), where bf16 autocast is emulated and "
+                "many times slower; training in fp32")
+    return False
+
+
 def train_model(
     dataset: os.PathLike | str,
     out_dir: os.PathLike | str,
@@ -355,7 +432,7 @@ def train_model(
         Re-raised after ``checkpoint.pt`` is saved.
     """
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    config = resolve_network(config, out_dir, resume=resume)
     rank, world, local_rank = _ddp_context()
     if config.threads:
         torch.set_num_threads(int(config.threads))
@@ -363,9 +440,12 @@ def train_model(
         device = torch.device(f"cuda:{local_rank}")
     else:
         device = resolve_device(config.device)
+    config = dataclasses.replace(config, amp=_amp_for(device, config.amp))
     log.info("training on %s (%d torch threads), world size %d", device, torch.get_num_threads(), world)
     reader = DatasetReader(dataset)
+    created = not out_dir.exists()
     try:
+        # Everything that can refuse the run is checked before --out is made, so a refusal leaves nothing.
         n_videos = len(reader.videos)
         if len(reader) == 0 or n_videos == 0:
             raise InputError(f"{dataset}: holds no samples; run msx build-masks first")
@@ -392,11 +472,13 @@ def train_model(
 
             load_encoder_weights(model.encoder, config.encoder_weights)
         if config.init_from and not resume:
-            from magsuture.nn.io import load_model
-
             start = load_model(config.init_from)
-            if start.config.to_dict() != net_config.to_dict():
-                raise InputError(f"--init-from {config.init_from}: its network {start.config.to_dict()} is not this run's {net_config.to_dict()}")
+            if start.config.input_size != reader.size:
+                raise InputError(f"{dataset}: holds {reader.size} px samples but --init-from {config.init_from} takes "
+                                 f"{start.config.input_size} px; rebuild it with msx build-masks --size {start.config.input_size}")
+            if start.config != net_config:
+                raise InputError(f"--init-from {config.init_from}: its network is not this run's "
+                                 f"({_network_difference(start.config, net_config)}); leave out --preset to take the model's")
             model.load_state_dict(start.state_dict())
             log.info("starting from the weights of %s", config.init_from)
         model.to(device)
@@ -419,6 +501,8 @@ def train_model(
             rng.bit_generator.state = ckpt["rng"]
             torch.set_rng_state(ckpt["torch_rng"])
             log.info("resumed from %s at epoch %d, step %d", ckpt_path, epoch, step)
+        if rank == 0:
+            out_dir.mkdir(parents=True, exist_ok=True)
         # The loss needs the bits' logits, so training calls forward_logits; under DDP
         # that must go through the wrapper's forward for the gradients to be synchronised.
         train_model_obj: torch.nn.Module = _LogitsForward(model)
@@ -514,5 +598,16 @@ def train_model(
             save_model(model, out_dir, card=card, fp16=True, overwrite=True)
         return TrainResult(out_dir, step, epoch, [str(n) for n in np.delete(names, test_v)], [str(n) for n in names[test_v]],
                            metrics, images_seen / max(t_train, 1e-9), interrupted)
+    except BaseException:
+        _remove_unfinished(out_dir, created, rank)
+        raise
     finally:
         reader.close()
+
+
+def _remove_unfinished(out_dir: Path, created: bool, rank: int) -> None:
+    """Remove the --out folder this run made when the run failed before its first checkpoint."""
+    import shutil
+
+    if rank == 0 and created and out_dir.is_dir() and not (out_dir / CHECKPOINT).exists():
+        shutil.rmtree(out_dir, ignore_errors=True)
