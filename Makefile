@@ -16,7 +16,7 @@ DATA ?= data
 MODEL ?= models/msx-fast-sim
 TRAIN_SIZE ?= 256
 
-.PHONY: help venv test test-all demo clean bench data masks model model-wide eval servo-eval servo-rec model-servo
+.PHONY: help venv test test-all demo clean bench data masks model model-wide eval eval-shift servo-eval servo-rec model-servo
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -78,6 +78,21 @@ eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml
 	$(MSX) simulate dataset --recipe datasets/sim-eval.yaml --out $(DATA)/sim-eval
 	$(MSX) localize-video $(DATA)/sim-eval/*.mp4 --model $(MODEL) --out-dir $(OUT)/eval/poses
 	$(MSX) eval $(OUT)/eval/poses/*.poses.h5 --labels $(DATA)/sim-eval/*.labels.h5 --out $(OUT)/eval/report
+
+# The held-out look (README, Results): eval's steps on datasets/sim-shift.yaml, whose appearance lies outside
+# every training range. SHIFT_DISH=truth (default) gives each clip its true dish (from its labels, as the
+# independent check of another renderer's scenes did), so the score is the localizer's alone: on this look
+# the automatic dish calibration fails outright on some clips, which would stop the run. SHIFT_DISH=auto
+# calibrates automatically, as eval does.
+SHIFT_DISH ?= truth
+eval-shift: $(STAMP) ## As eval, on a held-out look never trained on (datasets/sim-shift.yaml); the true dish unless SHIFT_DISH=auto
+	$(MSX) simulate dataset --recipe datasets/sim-shift.yaml --out $(DATA)/sim-shift
+	if [ "$(SHIFT_DISH)" = truth ]; then for l in $(DATA)/sim-shift/*.labels.h5; do \
+	  $(MSX) -q calibrate-dish $${l%.labels.h5}.mp4 --out $${l%.labels.h5}.dish.yaml $$($(BIN)/python -c \
+	    "import sys; from magsuture.formats.labels import read_labels; d = read_labels(sys.argv[1]).dish; print('--center', *d.center_px, '--radius', d.radius_px)" $$l); \
+	done; else rm -f $(DATA)/sim-shift/*.dish.yaml $(DATA)/sim-shift/*.dish.png; fi
+	$(MSX) localize-video $(DATA)/sim-shift/*.mp4 --model $(MODEL) --out-dir $(OUT)/eval-shift/poses
+	$(MSX) eval $(OUT)/eval-shift/poses/*.poses.h5 --labels $(DATA)/sim-shift/*.labels.h5 --out $(OUT)/eval-shift/report
 
 SERVO_SEEDS ?= 1 2 3
 SERVO_RUN = $(MSX) servo --sim --path $(OUT)/servo/running.yaml

@@ -277,3 +277,139 @@ def test_a_servo_scene_puts_the_tissue_where_the_path_sutures_it():
         np.testing.assert_allclose(scene.tissue[0].polygon_array_mm(), band)
     clean = sample_scene("A", rng, image_size=(320, 256))
     assert with_tissue(clean, [band], rng) is clean  # A and B have no tissue
+
+
+# ---------------------------------------------------------------------------------------------------
+# Appearance: the training look unchanged, and the held-out ``shift`` look outside its ranges.
+
+# The training look did not change when the appearance option came: that was checked once, by hashing
+# five scenes' parameters and three rendered frames each with the code before it and after it (same
+# venv). The hashes are not pinned here: frames depend on OpenCV's and numpy's builds, and a test must
+# hold on any machine. What holds anywhere: the default is the training look, drawn the same way.
+_TRAIN_CASES = [("A", 3, (320, 256)), ("B", 7, (320, 256)), ("C", 11, (320, 256)), ("D", 19, (320, 256)),
+                ("D", 500003, (1280, 1024))]
+
+
+def _rendered(scene, seed):
+    renderer = SceneRenderer(scene, np.random.default_rng(seed + 1))
+    return [renderer.render((2.0 + 1.5 * i, -1.0 + 0.5 * i), 0.3 + 0.2 * i, velocity_mm_s=(20.0, -5.0), omega=1.5)
+            for i in range(2)]
+
+
+@pytest.mark.parametrize("key", _TRAIN_CASES)
+def test_the_default_appearance_is_the_training_look(key):
+    category, seed, size = key
+    default = sample_scene(category, np.random.default_rng(seed), image_size=size)
+    explicit = sample_scene(category, np.random.default_rng(seed), image_size=size, appearance="train")
+    assert default == explicit and default.appearance == "train" and default.shift is None
+    for a, b in zip(_rendered(default, seed), _rendered(explicit, seed)):
+        np.testing.assert_array_equal(a.frame_bgr, b.frame_bgr)
+        np.testing.assert_array_equal(a.needle_mask, b.needle_mask)
+
+
+def _inside(value, spec) -> bool:
+    if isinstance(spec, frozenset):
+        return value in spec
+    return any(lo - 1e-9 <= value <= hi + 1e-9 for lo, hi in spec)
+
+
+def _outside(value, spec) -> bool:
+    if isinstance(spec, frozenset):
+        return value not in spec
+    return all(value < lo - 1e-12 or value > hi + 1e-12 for lo, hi in spec)
+
+
+def test_shift_parameters_lie_outside_the_training_ranges_and_train_ones_inside():
+    from magsuture.sim.scene import SHIFT_RANGES, TRAIN_RANGES, scene_parameters
+
+    assert set(SHIFT_RANGES) == set(TRAIN_RANGES)
+    seen = {name: 0 for name in SHIFT_RANGES}
+    for seed in range(40):
+        for category in CATEGORIES:
+            shift = sample_scene(category, np.random.default_rng(seed), image_size=SMALL, appearance="shift")
+            train = sample_scene(category, np.random.default_rng(seed), image_size=SMALL)
+            assert shift.appearance == "shift" and shift.shift is not None
+            # Geometry is drawn as in training: the same dish in the frame for the same seed.
+            assert shift.dish == train.dish
+            p_shift, p_train = scene_parameters(shift), scene_parameters(train)
+            assert set(p_shift) == set(p_train) == set(SHIFT_RANGES)
+            for name, values in p_shift.items():
+                for v in values:
+                    assert _outside(v, TRAIN_RANGES[name]), (name, v, TRAIN_RANGES[name], category, seed)
+                    assert _inside(v, SHIFT_RANGES[name]) or name.startswith("shift.streak_"), (name, v, category, seed)
+                    seen[name] += 1
+            for name, values in p_train.items():
+                for v in values:
+                    assert _inside(v, TRAIN_RANGES[name]), (name, v, TRAIN_RANGES[name], category, seed)
+    # Every parameter was drawn (none of the rows is dead).
+    assert all(n > 0 for n in seen.values()), [k for k, n in seen.items() if n == 0]
+
+
+def test_shift_scenes_render_valid_frames_with_exact_labels():
+    for category, seed in (("A", 5), ("B", 6), ("C", 7), ("D", 8)):
+        scene = _quiet(sample_scene(category, np.random.default_rng(seed), image_size=(640, 512), appearance="shift"))
+        renderer = SceneRenderer(scene, np.random.default_rng(0))
+        center, theta = np.array([3.0, -2.0]), 0.6
+        f = renderer.render(center, theta, velocity_mm_s=(15.0, 4.0), omega=1.0)
+        assert f.frame_bgr.shape == (512, 640, 3) and f.frame_bgr.dtype == np.uint8
+        assert 20 < f.frame_bgr.mean() < 235 and f.frame_bgr.std() > 5  # neither black, white nor flat
+        # The needle keeps its size; the labels are exact.
+        tip, tail = needle_endpoints(center, theta)
+        np.testing.assert_allclose(f.tip_px, scene.dish.mm_to_px(tip), atol=1e-9)
+        np.testing.assert_allclose(f.tail_px, scene.dish.mm_to_px(tail), atol=1e-9)
+        assert np.linalg.norm(scene.dish.px_to_mm(f.tip_px) - scene.dish.px_to_mm(f.tail_px)) == pytest.approx(
+            NEEDLE_LENGTH_MM)
+        v, u = np.nonzero(f.needle_mask)
+        pts = np.column_stack([u, v]).astype(float)
+        assert np.linalg.norm(pts.mean(axis=0) - _polygon_centroid(_outline_px(scene, center, theta))) < 0.5
+        assert np.array_equal(f.visible_mask, f.needle_mask & ~renderer.tissue_mask)
+        # Same seed, same frames.
+        again = SceneRenderer(scene, np.random.default_rng(0)).render(center, theta, velocity_mm_s=(15.0, 4.0),
+                                                                      omega=1.0)
+        assert np.array_equal(again.frame_bgr, f.frame_bgr)
+
+
+def _grey(scene, size=(640, 512)):
+    frame = SceneRenderer(scene, np.random.default_rng(0)).static_frame
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY).astype(float)
+
+
+def test_shift_elements_arc_meniscus_and_streaks_change_the_image_where_they_lie():
+    from magsuture.sim.textures import PixelGrid
+
+    base = sample_scene("A", np.random.default_rng(3), image_size=(640, 512), appearance="shift")
+    base = dataclasses.replace(_quiet(base), blood=dataclasses.replace(base.blood, level="none"),
+                               distractors=dataclasses.replace(base.distractors, glare=(), bubbles=()),
+                               lighting=dataclasses.replace(base.lighting, reflection=False))
+    base = dataclasses.replace(base, camera=dataclasses.replace(base.camera, jpeg_quality=0))  # no codec's spread
+    off = dataclasses.replace(base.shift, arc=False, meniscus_dark_strength=0.0, streaks=())
+    plain = _grey(dataclasses.replace(base, shift=off))
+    grid = PixelGrid.of(base.dish, 640, 512)
+    r = np.broadcast_to(grid.radius_mm(), plain.shape)
+    radius = base.dish.radius_mm
+    # The reflected arc: brighter along its middle than without it.
+    arc = dataclasses.replace(off, arc=True, arc_center_mm=(0.0, 0.0), arc_radius_mm=25.0, arc_mid_angle=0.0,
+                              arc_span=1.5, arc_width_mm=1.5, arc_strength=1.0)
+    lit = _grey(dataclasses.replace(base, shift=arc))
+    phi = np.broadcast_to(np.arctan2(grid.y_mm, grid.x_mm), plain.shape)
+    on_arc = (np.abs(r - 25.0) < 0.7) & (np.abs(phi) < 0.3)
+    assert (lit - plain)[on_arc].mean() > 30.0
+    assert np.abs(lit - plain)[r < 15.0].max() < 1.0
+    # The dark meniscus: the last millimetres of fluid darker, the middle of the dish unchanged.
+    dark = _grey(dataclasses.replace(base, shift=dataclasses.replace(off, meniscus_dark_width_mm=2.5,
+                                                                      meniscus_dark_strength=0.6)))
+    rim = (r > radius - 0.8) & (r < radius - 0.3)
+    assert (plain - dark)[rim].mean() > 10.0
+    assert np.abs(plain - dark)[r < radius - 3.0].max() < 1.0
+    # A thin dark streak: darker on its line than beside it.
+    streak = dataclasses.replace(off, streaks=(((( -10.0, 5.0), (10.0, 5.0)), 0.25, 2.0, 1),))
+    marked = _grey(dataclasses.replace(base, shift=streak))
+    line = base.dish.mm_to_px(np.array([[-5.0, 5.0], [5.0, 5.0]]))
+    row, cols = int(round(line[0, 1])), slice(int(line[0, 0]), int(line[1, 0]))
+    assert (plain - marked)[row, cols].mean() > 15.0
+    assert np.abs(plain - marked)[row + 8, cols].mean() < 1.0
+
+
+def test_an_unknown_appearance_is_refused():
+    with pytest.raises(InputError, match="appearance must be one of train, shift"):
+        sample_scene("A", np.random.default_rng(0), appearance="test")

@@ -81,3 +81,78 @@ def test_bad_inputs_are_refused(tmp_path):
         simulate_video(tmp_path / "x.mp4", category="E", seconds=1, seed=0)
     with pytest.raises(ConfigError, match="unknown key"):
         plant_config_from({"frictoin": True})
+
+
+def _frames_hash(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in _frames(path):
+        h.update(np.ascontiguousarray(f).tobytes())
+    lab = read_labels(labels_path_for(path))
+    h.update(np.ascontiguousarray(lab.center_px).tobytes())
+    h.update(np.ascontiguousarray(lab.theta).tobytes())
+    return h.hexdigest()[:16]
+
+
+def test_the_default_appearance_renders_the_training_video(tmp_path):
+    # Same frames and poses with the default and an explicit `train` (no pinned hash: the encoder's bytes
+    # depend on the machine's OpenCV build).
+    default = simulate_video(tmp_path / "d.mp4", category="D", seconds=0.3, seed=5, fps=20, image_size=(256, 208))
+    explicit = simulate_video(tmp_path / "t.mp4", category="D", seconds=0.3, seed=5, fps=20, image_size=(256, 208),
+                              appearance="train")
+    assert _frames_hash(default.video) == _frames_hash(explicit.video)
+    shift = simulate_video(tmp_path / "s.mp4", category="D", seconds=0.3, seed=5, fps=20, image_size=(256, 208),
+                           appearance="shift")
+    # Another look, the same motion: the labels are the same poses.
+    np.testing.assert_array_equal(read_labels(shift.labels).center_px, read_labels(default.labels).center_px)
+    assert not np.array_equal(_frames(shift.video)[0], _frames(default.video)[0])
+    with pytest.raises(InputError, match="appearance 'odd'"):
+        simulate_video(tmp_path / "x.mp4", category="A", seconds=0.1, seed=0, appearance="odd")
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def _recipe_text(extra: str = "") -> str:
+    return ("msx_format: recipe\nmsx_version: 1\nname: r\nseed: 3\nfps: 10\nimage_size: [192, 160]\nseconds: 0.2\n"
+            "videos: {A: 1, B: 1}\n" + extra)
+
+
+def test_recipe_appearance_defaults_to_train_and_an_unknown_one_is_refused_naming_the_key(tmp_path):
+    from magsuture.errors import FormatError
+    from magsuture.formats.recipe import read_recipe, write_recipe
+
+    (tmp_path / "old.yaml").write_text(_recipe_text())
+    assert read_recipe(tmp_path / "old.yaml").appearance == "train"  # recipes without the key read as before
+    (tmp_path / "shift.yaml").write_text(_recipe_text("appearance: shift\n"))
+    shift = read_recipe(tmp_path / "shift.yaml")
+    assert shift.appearance == "shift"
+    write_recipe(tmp_path / "again.yaml", shift)
+    assert read_recipe(tmp_path / "again.yaml") == shift
+    write_recipe(tmp_path / "train.yaml", read_recipe(tmp_path / "old.yaml"))
+    assert "appearance" not in (tmp_path / "train.yaml").read_text()  # the default is left out
+    (tmp_path / "bad.yaml").write_text(_recipe_text("appearance: shifted\n"))
+    with pytest.raises(FormatError, match=r"'appearance' is 'shifted'; expected one of train, shift"):
+        read_recipe(tmp_path / "bad.yaml")
+    with pytest.raises(InputError, match="'appearance'"):
+        simulate_dataset(Recipe(name="r", videos={"A": 1}, appearance="shifted"), tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    # The repository's own shift recipe reads, and matches sim-eval's trials but for seeds and look.
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "datasets"
+    ours, evaluation = read_recipe(root / "sim-shift.yaml"), read_recipe(root / "sim-eval.yaml")
+    assert ours.appearance == "shift" and evaluation.appearance == "train"
+    assert (ours.fps, ours.image_size, ours.seconds, ours.videos) == (evaluation.fps, evaluation.image_size,
+                                                                     evaluation.seconds, evaluation.videos)
+    seeds = {j.seed for j in ours.jobs()}
+    assert not seeds & {j.seed for j in evaluation.jobs()}
+
+
+def test_a_shift_dataset_records_its_appearance_and_refuses_another(tmp_path):
+    recipe = Recipe(name="t", seed=3, fps=10, image_size=(192, 160), seconds=0.2, videos={"A": 1}, appearance="shift")
+    simulate_dataset(recipe, tmp_path)
+    manifest = read_manifest(tmp_path / "manifest.yaml")
+    assert manifest["appearance"] == "shift" and [v["name"] for v in manifest["videos"]] == ["t_A_000"]
+    with pytest.raises(InputError, match="appearance 'shift', not 'train'"):
+        simulate_dataset(Recipe(name="t", seed=3, fps=10, image_size=(192, 160), seconds=0.2, videos={"A": 1}), tmp_path)
+    assert simulate_dataset(recipe, tmp_path) == []  # resumes: everything done

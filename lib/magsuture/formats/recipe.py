@@ -15,9 +15,13 @@ Layout (kind ``recipe``, version 1)::
       C: 1
       D: 1
     plant: {}                   # optional PlantConfig overrides (friction, mismatch...)
+    appearance: train           # optional: train (default) or shift, a held-out look
+                                # (magsuture.sim.scene.sample_scene; datasets/sim-shift.yaml)
 
 The manifest ``DIR/manifest.yaml`` (kind ``sim_manifest``) lists each finished
-video with its category, seed and files, so an interrupted run resumes.
+video with its category, seed and files, so an interrupted run resumes; a
+recipe of another appearance than ``train`` records it there too, and a run
+of the other appearance into the same folder is refused.
 
 Limits (:func:`trial_problem`, shared with ``msx simulate video``): fps in
 (0, 1000], seconds in (0, 3600], each side of image_size in [64, 4096], at
@@ -38,8 +42,8 @@ from magsuture.errors import FormatError
 from magsuture.formats.common import as_float_array, read_yaml, reject_unknown_keys, require_keys, write_yaml
 from magsuture.formats.labels import CATEGORIES
 
-__all__ = ["KIND", "VERSION", "Recipe", "VideoJob", "read_recipe", "write_recipe", "read_manifest", "write_manifest",
-           "trial_problem", "recipe_problem", "MAX_FPS", "MAX_SECONDS", "MIN_SIDE", "MAX_SIDE", "MAX_FRAMES", "MAX_VIDEOS"]
+__all__ = ["APPEARANCES", "KIND", "VERSION", "Recipe", "VideoJob", "read_recipe", "write_recipe", "read_manifest",
+           "write_manifest", "trial_problem", "recipe_problem", "MAX_FPS", "MAX_SECONDS", "MIN_SIDE", "MAX_SIDE", "MAX_FRAMES", "MAX_VIDEOS"]
 
 KIND = "recipe"
 VERSION = 1
@@ -59,6 +63,8 @@ MAX_PIXEL_FRAMES = MAX_FRAMES * 1280 * 1024
 """Pixels rendered for one video, at most: that hour at the paper's 1280 x 1024."""
 MAX_VIDEOS = 10_000
 """Videos of one recipe, at most."""
+APPEARANCES = ("train", "shift")
+"""Values of a recipe's ``appearance`` (:data:`magsuture.sim.scene.APPEARANCES`)."""
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 
 
@@ -107,6 +113,7 @@ class Recipe:
     seconds: float = 2.0
     videos: dict[str, int] = field(default_factory=lambda: {c: 1 for c in CATEGORIES})
     plant: dict[str, Any] = field(default_factory=dict)
+    appearance: str = "train"
 
     def jobs(self) -> list[VideoJob]:
         """Every video, interleaving categories so a partial run covers all four."""
@@ -124,7 +131,7 @@ class Recipe:
 def read_recipe(path: os.PathLike | str) -> Recipe:
     """Read and validate a recipe."""
     _, body = read_yaml(path, KIND, (VERSION,))
-    reject_unknown_keys(path, body, ("name", "seed", "fps", "image_size", "seconds", "videos", "plant"))
+    reject_unknown_keys(path, body, ("name", "seed", "fps", "image_size", "seconds", "videos", "plant", "appearance"))
     require_keys(path, body, ("name", "videos"))
     videos = body["videos"]
     if not isinstance(videos, dict) or not set(videos) <= set(CATEGORIES):
@@ -142,7 +149,11 @@ def read_recipe(path: os.PathLike | str) -> Recipe:
     plant = body.get("plant") or {}
     if not isinstance(plant, dict):
         raise FormatError(f"{path}: 'plant' must be a mapping of PlantConfig fields")
-    recipe = Recipe(str(body["name"]), seed, fps, (int(size[0]), int(size[1])), seconds, dict(videos), dict(plant))
+    appearance = body.get("appearance", "train")
+    if appearance not in APPEARANCES:
+        raise FormatError(f"{path}: 'appearance' is {appearance!r}; expected one of {', '.join(APPEARANCES)}")
+    recipe = Recipe(str(body["name"]), seed, fps, (int(size[0]), int(size[1])), seconds, dict(videos), dict(plant),
+                    appearance)
     problem = recipe_problem(recipe)
     if problem:
         raise FormatError(f"{path}: {problem}")
@@ -156,6 +167,8 @@ def recipe_problem(recipe: Recipe) -> str | None:
         return f"'name' {recipe.name!r}: expected letters, digits, '_', '-' and '.' (it names the files)"
     if recipe.seed < 0:
         return f"'seed' is {recipe.seed}; expected a whole number of at least 0"
+    if recipe.appearance not in APPEARANCES:
+        return f"'appearance' is {recipe.appearance!r}; expected one of {', '.join(APPEARANCES)}"
     counts = list(recipe.videos.values())
     if any(isinstance(v, bool) or not isinstance(v, int) or v < 0 for v in counts):
         return f"'videos' counts must be non-negative integers; found {recipe.videos!r}"
@@ -165,10 +178,13 @@ def recipe_problem(recipe: Recipe) -> str | None:
 
 
 def write_recipe(path: os.PathLike | str, recipe: Recipe) -> Path:
-    return write_yaml(path, KIND, VERSION, {
+    body = {
         "name": recipe.name, "seed": recipe.seed, "fps": recipe.fps, "image_size": list(recipe.image_size),
         "seconds": recipe.seconds, "videos": dict(recipe.videos), "plant": dict(recipe.plant),
-    })
+    }
+    if recipe.appearance != "train":  # the default is left out: older readers read the file
+        body["appearance"] = recipe.appearance
+    return write_yaml(path, KIND, VERSION, body)
 
 
 def read_manifest(path: os.PathLike | str) -> dict[str, Any]:

@@ -29,6 +29,7 @@ __all__ = [
     "segment_distance",
     "polygon_signed_distance",
     "background_map",
+    "polyline_distance",
     "blood_density_map",
     "TissuePatch",
     "tissue_patch",
@@ -218,6 +219,16 @@ def background_map(grid: PixelGrid, dish: DishCalibration, background: Backgroun
     if background.kind == "wood":
         fibres = directional_noise((h, w), 30.0 * k, 1.2 * k, background.line_angle, rng, octaves=4)
         shade = shade * (1.0 + 0.07 * fibres)
+    elif background.kind == "brushed_steel":
+        # Shift only: fine parallel brushing marks.
+        fibres = directional_noise((h, w), 25.0 * k, 0.25 * k, background.line_angle, rng, octaves=3)
+        shade = shade * (1.0 + 0.09 * fibres)
+    elif background.kind == "blue_drape":
+        # Shift only: a woven drape, a fine crossed weave.
+        c, s = math.cos(background.line_angle), math.sin(background.line_angle)
+        a, b = (grid.x_mm * c + grid.y_mm * s) * k, (-grid.x_mm * s + grid.y_mm * c) * k
+        weave = np.sin(2 * math.pi * a / max(2.0, 0.6 * k)) * np.sin(2 * math.pi * b / max(2.0, 0.6 * k))
+        shade = shade * (1.0 + 0.05 * weave)
     img = colour[None, None, :] * shade[..., None]
     if background.line_spacing_mm > 0:
         c, s = math.cos(background.line_angle), math.sin(background.line_angle)
@@ -266,8 +277,26 @@ def background_map(grid: PixelGrid, dish: DishCalibration, background: Backgroun
     return img.astype(np.float32)
 
 
-def blood_density_map(grid: PixelGrid, blood: Blood, radius_mm: float, rng: np.random.Generator) -> np.ndarray:
+def polyline_distance(grid: PixelGrid, points_mm, pad_mm: float):
+    """Distance (mm) of the pixels around a polyline to it, over the box within ``pad_mm`` of its points, or None."""
+    pts = np.asarray(points_mm, dtype=float).reshape(-1, 2)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    box = grid.box_mm(float((lo[0] + hi[0]) / 2), float((lo[1] + hi[1]) / 2), float((hi - lo).max() / 2 + pad_mm))
+    if box is None:
+        return None, None
+    gx, gy = grid.x_mm[:, box[1]], grid.y_mm[box[0], :]
+    d = np.full((box[0].stop - box[0].start, box[1].stop - box[1].start), np.inf, np.float32)
+    for a, b in zip(pts[:-1], pts[1:]):
+        d = np.minimum(d, segment_distance(gx, gy, a, b))
+    return box, d
+
+
+def blood_density_map(grid: PixelGrid, blood: Blood, radius_mm: float, rng: np.random.Generator,
+                      paths: tuple = ()) -> np.ndarray:
     """Optical density of the fake blood: soft clouds, swirled streaks and clots, zero outside the dish.
+
+    ``paths`` are more streaks as polylines, ``(points_mm, width_mm, density)`` (the ``shift``
+    appearance's curved ones); drawn like the straight ones, then swirled with them.
 
     Returns
     -------
@@ -288,6 +317,10 @@ def blood_density_map(grid: PixelGrid, blood: Blood, radius_mm: float, rng: np.r
     for x0, y0, x1, y1, width, dens in blood.streaks:
         d = segment_distance(grid.x_mm, grid.y_mm, np.array([x0, y0]), np.array([x1, y1]))
         clouds += (dens / max(blood.density, 1e-6)) * np.exp(-(d / width) ** 2)
+    for points, width, dens in paths:
+        box, d = polyline_distance(grid, points, 3.0 * width + 1.0)
+        if box is not None:
+            clouds[box] += (dens / max(blood.density, 1e-6)) * np.exp(-(d / width) ** 2)
     # Stirring drags clouds and streaks into swirls.
     warp = blood.swirl * scale
     clouds = domain_warp(clouds.astype(np.float32), warp * fbm_noise((h, w), scale * 2.5, rng, octaves=1),
@@ -478,7 +511,10 @@ def build_static_layers(scene: Scene, grid: PixelGrid, rng: np.random.Generator)
     stack.over(1.0 - in_dish * (1.0 - tint), in_dish * med.haze * np.asarray(med.haze_bgr, np.float32))
 
     blood = scene.blood
-    density = blood_density_map(grid, blood, radius, rng)
+    shift = scene.shift
+    blood_paths = tuple((p, w, d) for p, w, d, kind in shift.streaks if kind == 0) if shift is not None else ()
+    density = blood_density_map(grid, blood, radius, rng, blood_paths) if blood_paths else \
+        blood_density_map(grid, blood, radius, rng)
     absorption = np.asarray(blood.absorption_bgr, np.float32)
     scatter_colour = np.asarray(blood.scatter_bgr, np.float32)
 
@@ -501,6 +537,20 @@ def build_static_layers(scene: Scene, grid: PixelGrid, rng: np.random.Generator)
         tissue_mask[p] |= sd <= 0.0
     if blood.level != "none":
         blood_layer(density * blood.top_fraction)
+    if shift is not None:
+        # Shift only: thin streaks of a dark pigment in the medium, over everything below.
+        dark = np.asarray(shift.dark_absorption_bgr, np.float32)
+        for points, width, dens, kind in shift.streaks:
+            if kind != 1:
+                continue
+            box, d = polyline_distance(grid, points, 3.0 * width + 1.0)
+            if box is None:
+                continue
+            # Lines thinner than a pixel keep their density-times-width, as an optical image does.
+            w_px = width * k
+            dd = dens * min(1.0, w_px) * np.exp(-(d * k / max(w_px, 1.0)) ** 2)
+            fade = 0.75 + 0.25 * np.cos(grid.x_mm[:, box[1]] * 0.37 + grid.y_mm[box[0], :] * 0.23)  # uneven along
+            stack.over(np.exp(-(dd * fade)[..., None] * dark).astype(np.float32), where=box)
     for edge in scene.distractors.edges:
         if edge[9] != 0:
             box, alpha = _edge_alpha(grid, dish, edge)
@@ -519,11 +569,18 @@ def build_static_layers(scene: Scene, grid: PixelGrid, rng: np.random.Generator)
     # Meniscus, wall and rim under the ring light; brighter on one side, uneven around.
     look = scene.dish_look
     lobes = fbm_noise((1, 720), (1, 40), rng, octaves=2)[0][((phi + math.pi) / (2 * math.pi) * 719).astype(int)]
-    around = np.clip(1.0 + 0.45 * np.cos(phi - rng.uniform(-math.pi, math.pi)) + 0.3 * lobes, 0.15, None)
+    asymmetry = 0.45 if shift is None else shift.rim_asymmetry
+    around = np.clip(1.0 + asymmetry * np.cos(phi - rng.uniform(-math.pi, math.pi)) + 0.3 * lobes, 0.15, None)
     m = look.meniscus_width_mm
     meniscus = np.clip((r - (radius - m)) / m, 0.0, 1.0) ** 2.5 * (r < radius)
     contact = np.exp(-(((r - radius) * k) / 1.5) ** 2)
     stack.over(1.0 - 0.55 * contact[..., None], (look.meniscus_strength * meniscus * around)[..., None])
+    if shift is not None and shift.meniscus_dark_strength > 0:
+        # Shift only: the meniscus seen darkening the last millimetres of fluid before the wall.
+        mw = shift.meniscus_dark_width_mm
+        band = smoothstep(radius - mw, radius - 0.15 * mw, r) * (r < radius + 0.1)
+        band = band * np.clip(0.85 + 0.15 * lobes, 0.5, 1.2)
+        stack.over((1.0 - shift.meniscus_dark_strength * band)[..., None])
     wall = smoothstep(radius - 0.1, radius + 0.15, r) * (1 - smoothstep(radius + look.wall_width_mm - 0.15,
                                                                         radius + look.wall_width_mm + 0.1, r))
     streaks = 1.0 + 0.15 * fbm_noise((1, 2048), (1, 12), rng, octaves=3)[0][
@@ -531,7 +588,7 @@ def build_static_layers(scene: Scene, grid: PixelGrid, rng: np.random.Generator)
     top = radius + 0.85 * look.wall_width_mm
     highlight = look.rim_highlight * (np.exp(-(((r - top) * k) / 1.6) ** 2) + 0.35 * np.exp(-((r - top) / 0.6) ** 2))
     stack.over(1.0 - (wall * (1.0 - look.wall_transmission * streaks))[..., None],
-               (highlight * around + 0.08 * wall)[..., None])
+               (highlight * around + (0.08 if shift is None else shift.wall_glow) * wall)[..., None])
 
     emit = stack.emit
     emit += (look.surface_sheen * (0.6 + 0.4 * around) * in_dish[..., 0])[..., None]
@@ -554,6 +611,18 @@ def build_static_layers(scene: Scene, grid: PixelGrid, rng: np.random.Generator)
             ring = np.exp(-((rho - lit.reflection_radius_mm) / width) ** 2)
             ring = ring * 0.45 * np.clip(0.7 + 0.3 * lobes, 0.1, None)
         emit += (lit.reflection_strength * (1.0 + 0.3 * np.cos(ang - cx)) * ring * in_dish[..., 0])[..., None]
+    if shift is not None and shift.arc:
+        # Shift only: a bright, wide arc of the ring light mirrored by the liquid (a tilted light or a
+        # curved surface shows only part of the ring), brighter in its middle, soft at its ends.
+        ax, ay = shift.arc_center_mm
+        dx, dy = grid.x_mm - ax, grid.y_mm - ay
+        rho = np.sqrt(dx**2 + dy**2)
+        off = np.angle(np.exp(1j * (np.arctan2(dy, dx) - shift.arc_mid_angle)))
+        half = shift.arc_span / 2.0
+        along = smoothstep(half, 0.6 * half, np.abs(off)) * (0.75 + 0.25 * np.cos(off / max(half, 1e-6) * math.pi / 2))
+        width = shift.arc_width_mm * (1.0 + 0.25 * np.cos(3.0 * off + 1.0))
+        band = np.exp(-((rho - shift.arc_radius_mm) / width) ** 2)
+        emit += (shift.arc_strength * along * band * in_dish[..., 0]).astype(np.float32)[..., None]
     for gx, gy, gr, gs, elong, ga in scene.distractors.glare:
         box = _box(grid, (gx, gy), 2.5 * gr * elong)
         if box is None:

@@ -27,7 +27,7 @@ from magsuture.rig import Rig, load_rig
 from magsuture.sim.drive import DriveConfig, random_drive
 from magsuture.sim.plant import PlantConfig
 from magsuture.sim.render import SceneRenderer
-from magsuture.sim.scene import sample_scene, scene_to_dict
+from magsuture.sim.scene import APPEARANCES, sample_scene, scene_to_dict
 from magsuture.video import VideoWriter
 
 __all__ = ["SimulatedVideo", "plant_config_from", "simulate_video", "simulate_dataset", "labels_path_for",
@@ -143,6 +143,7 @@ def simulate_video(
     plant: dict[str, Any] | None = None,
     progress: Callable[..., None] | None = None,
     inputs: Iterable[os.PathLike | str | None] = (),
+    appearance: str = "train",
 ) -> SimulatedVideo:
     """Render one synthetic trial to ``out`` (mp4) and its labels beside it.
 
@@ -164,6 +165,9 @@ def simulate_video(
         :class:`PlantConfig` overrides (friction, mismatch...).
     inputs : iterable of path-like
         Files the caller read (a plant config, a recipe): neither output may be one of them.
+    appearance : {"train", "shift"}
+        The scene's appearance distribution (:func:`magsuture.sim.scene.sample_scene`); ``train``,
+        the default, gives the same frames as before the option existed.
 
     Raises
     ------
@@ -171,13 +175,15 @@ def simulate_video(
         What :func:`check_trial` and :func:`check_trial_outputs` refuse, before any work.
     """
     check_trial(category=category, seconds=seconds, fps=fps, image_size=image_size, seed=seed)
+    if appearance not in APPEARANCES:
+        raise InputError(f"appearance {appearance!r}: expected one of {', '.join(APPEARANCES)}")
     check_trial_outputs(out, inputs)
     plant_config = plant_config_from(plant)
     out = Path(out)
     rig = rig or load_rig("default")
     seeds = np.random.SeedSequence(seed).spawn(3)
     scene_rng, drive_rng, render_rng = (np.random.default_rng(s) for s in seeds)
-    scene = sample_scene(category, scene_rng, image_size=image_size)
+    scene = sample_scene(category, scene_rng, image_size=image_size, appearance=appearance)
     renderer = SceneRenderer(scene, render_rng)
     record = random_drive(drive_rng, rig, duration_s=seconds, config=DriveConfig(control_rate_hz=fps), plant_config=plant_config)
     n = len(record.t_s)
@@ -233,7 +239,8 @@ def _render_indexed(args: tuple[Path, Any, Recipe, list]) -> tuple[Any, Simulate
     """One recipe video in a worker process: ``(job, result)``."""
     out_dir, job, recipe, inputs = args
     sim = simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
-                         image_size=recipe.image_size, plant=recipe.plant, inputs=inputs)
+                         image_size=recipe.image_size, plant=recipe.plant, inputs=inputs,
+                         appearance=recipe.appearance)
     return job, sim
 
 
@@ -281,10 +288,15 @@ def simulate_dataset(
         raise InputError(f"--out {out_dir}: is a file; expected a folder for the videos, labels and manifest")
     manifest_path = check_output(out_dir / "manifest.yaml", MANIFEST_KIND, inputs, option="--out (its manifest)")
     manifest: dict[str, Any] = {"recipe": recipe.name, "videos": []}
+    if recipe.appearance != "train":  # the default is left out: manifests as before
+        manifest = {"recipe": recipe.name, "appearance": recipe.appearance, "videos": []}
     if manifest_path.exists():
         manifest = read_manifest(manifest_path)
         if manifest.get("recipe") != recipe.name:
             raise InputError(f"{manifest_path}: belongs to recipe '{manifest.get('recipe')}', not '{recipe.name}'; use another --out")
+        if manifest.get("appearance", "train") != recipe.appearance:
+            raise InputError(f"{manifest_path}: holds videos of appearance '{manifest.get('appearance', 'train')}', "
+                             f"not '{recipe.appearance}'; use another --out")
     done = {v["name"] for v in manifest["videos"] if (out_dir / v["video"]).exists() and (out_dir / v["labels"]).exists()}
     all_jobs = recipe.jobs()
     order = {j.name: i for i, j in enumerate(all_jobs)}
@@ -309,7 +321,7 @@ def simulate_dataset(
     if jobs == 1 or len(todo) <= 1:
         for job in todo:
             sim = simulate_video(out_dir / f"{job.name}.mp4", category=job.category, seconds=job.seconds, seed=job.seed, fps=recipe.fps,
-                                 image_size=recipe.image_size, plant=recipe.plant, inputs=inputs,
+                                 image_size=recipe.image_size, plant=recipe.plant, inputs=inputs, appearance=recipe.appearance,
                                  progress=(lambda n=1, **kw: progress(n, **{k: v for k, v in kw.items() if k != "total"})) if progress else None)
             record(job, sim)
     else:
