@@ -521,9 +521,8 @@ _KILLED_WRITER = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("delay_s", [0.0, 0.25])
-def test_killed_stream_writer_leaves_readable_file(tmp_path, delay_s):
-    p = tmp_path / "killed.poses.h5"
+def _kill_writer_after_a_flush(p, delay_s: float = 0.0) -> int:
+    """Run the stream writer of ``_KILLED_WRITER`` on ``p`` and SIGKILL it after its first flush; the rows it knew flushed."""
     proc = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(p)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
@@ -539,6 +538,13 @@ def test_killed_stream_writer_leaves_readable_file(tmp_path, delay_s):
         proc.stdout.close()
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
+    return known
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.25])
+def test_killed_stream_writer_leaves_readable_file(tmp_path, delay_s):
+    p = tmp_path / "killed.poses.h5"
+    known = _kill_writer_after_a_flush(p, delay_s)
     poses = read_poses(p)
     n = len(poses)
     print(f"killed writer: {known} rows known flushed, {n} read back")
@@ -859,15 +865,7 @@ def test_truncated_h5_files_are_refused_at_once_naming_the_file(tmp_path):
 def test_killed_writer_file_cut_or_damaged_is_refused_at_once(tmp_path):
     """A killed stream writer's file (open-for-write flag set) stays readable; cut or damaged, it is refused quickly."""
     p = tmp_path / "killed.poses.h5"
-    proc = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(p)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert proc.stdout.readline().startswith("flushed")
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait(timeout=10)
-        proc.stdout.close()
-        proc.stderr.close()
+    _kill_writer_after_a_flush(p)
     with pytest.raises(OSError, match="open for write"):
         h5py.File(p, "r")  # the flag this test is about
     data = p.read_bytes()
