@@ -100,6 +100,26 @@ _first_stop: list[Interrupted] = []
 """The stop signal this run received first; while it is handled, later ones wait."""
 
 
+def _redeliver_lost_stop(unraisable) -> None:
+    """``sys.unraisablehook``: a stop raised inside a callback Python cannot raise from (a weakref or GC
+    callback, a ``__del__``) is printed and dropped there; send it again, so the run still stops."""
+    import threading
+
+    exc = unraisable.exc_value
+    if isinstance(exc, Interrupted) and _first_stop and _first_stop[0] is exc:
+        _first_stop.clear()
+        # Sent from another thread, so that it arrives after this hook has returned: the main
+        # thread's handler then raises it where an exception can stop the run.
+        timer = threading.Timer(0.05, os.kill, args=(os.getpid(), exc.signum))
+        timer.daemon = True
+        timer.start()
+        return
+    _default_unraisablehook(unraisable)
+
+
+_default_unraisablehook = sys.unraisablehook
+
+
 def _raise_interrupted(signum, frame) -> None:
     if _first_stop:
         # A second signal (Ctrl-C pressed again, a SIGTERM behind a SIGHUP) must not cut short
@@ -124,6 +144,7 @@ def install_stop_handlers() -> None:
     import signal
 
     _first_stop.clear()
+    sys.unraisablehook = _redeliver_lost_stop
     for name in STOP_SIGNALS:
         signum = getattr(signal, name, None)
         if signum is None:  # not on this platform

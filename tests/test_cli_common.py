@@ -111,3 +111,27 @@ def test_an_unwritable_output_is_one_line_not_an_internal_error(tmp_path, capsys
     err = capsys.readouterr().err
     assert code == 1 and "internal error" not in err
     assert err.startswith("msx: error:") and len(err.strip().splitlines()) == 1
+
+
+def test_a_stop_signal_lost_in_a_callback_is_sent_again(tmp_path):
+    """A stop raised inside a weakref or GC callback is dropped by Python; msx sends it again (#29 item 2)."""
+    import subprocess
+    import sys
+
+    code = '''
+import gc, signal, time, weakref
+import magsuture_cli.main as m
+m.install_stop_handlers()
+class T: pass
+def callback(ref):  # as if SIGTERM arrived while Python ran this callback
+    m._raise_interrupted(signal.SIGTERM, None)
+t = T(); r = weakref.ref(t, callback)
+try:
+    del t; gc.collect()
+    time.sleep(5)
+    print("not stopped")
+except KeyboardInterrupt as exc:
+    print("stopped by", exc)
+'''
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.stdout.strip() == "stopped by SIGTERM", (r.stdout, r.stderr)
