@@ -41,7 +41,10 @@ def _finish(path, out: str, preview: str | None, rig_name: str, margin_mm: float
     check_output(out, "path", inputs=[rig_file])
     if preview:
         check_output(preview, "image", inputs=[rig_file, out], option="--preview")
-    check = check_path(path, rig, FeasibilityConfig(margin_mm=margin_mm, speed_margin=speed_margin))
+    try:
+        check = check_path(path, rig, FeasibilityConfig(margin_mm=margin_mm, speed_margin=speed_margin))
+    except InputError as exc:  # a waypoint outside the dish
+        raise InputError(f"{out}: the rig cannot follow this path: {exc}") from None
     if preview:
         draw_path_preview(preview, path, rig, check)
         click.echo(f"wrote {preview}", err=True)

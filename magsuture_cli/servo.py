@@ -124,7 +124,11 @@ def command(ctx, path_file, log_file, rig_name, sim, source, driver, driver_opti
                                                            plant_config, localizer_config, dish_file])
     # Checked here, before any current can flow: a hand-written path may leave the workspace or ask
     # for more speed than the coils give (msx plan-path refuses such a path; a file can be edited).
-    require_feasible(check_path(path, rig, _servo_path_check()), source=f"--path {path_file}")
+    try:
+        check = check_path(path, rig, _servo_path_check())
+    except InputError as exc:  # a waypoint outside the dish
+        raise InputError(f"--path {path_file}: the rig cannot follow this path: {exc}") from None
+    require_feasible(check, source=f"--path {path_file}")
     cam, drv, dish = make_source(source, path, rig, plant_config_from(plant_preset, plant_config, rig), rng, category,
                                  render=localizer == "network" or record_video is not None)
     if record_video is not None:

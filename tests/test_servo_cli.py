@@ -218,6 +218,9 @@ def test_plan_path_refuses_margins_that_switch_its_checks_off(tmp_path, capsys):
     assert "waypoint 1 (70.00, 0.00) mm" in capsys.readouterr().err
     assert msx_main.main(["plan-path", "running", "--passes", "100000", "--out", str(out)]) == 1
     assert "the dish is 85 mm across" in capsys.readouterr().err
+    # A waypoint far outside the dish is refused at once (it used to make the body prediction ask for 30 GiB).
+    assert msx_main.main(["plan-path", "waypoints", "1e9,0", "8,0", "--out", str(out)]) == 1
+    assert "waypoint 0 (1000000000.00, 0.00) mm lies outside the 85 mm dish" in capsys.readouterr().err
     assert not out.exists()
 
 

@@ -333,6 +333,15 @@ def check_path(
     margin = rig.workspace_margin_m / _MM + cfg.clearance_mm if cfg.margin_mm is None else float(cfg.margin_mm)
     radius = rig.dish_radius_m / _MM - margin
     length_mm = rig.needle_length_m / _MM
+    # A waypoint beyond the dish needs no body prediction to be refused, and a far one (1e9 mm)
+    # would make that prediction sample a path of astronomical length.
+    waypoints_mm = np.asarray(path.waypoints_mm, dtype=float)
+    outside = np.flatnonzero(np.linalg.norm(waypoints_mm, axis=1) > rig.dish_radius_m / _MM)
+    if len(outside):
+        i = int(outside[0])
+        q = waypoints_mm[i]
+        raise InputError(f"waypoint {i} ({q[0]:.2f}, {q[1]:.2f}) mm lies outside the {rig.dish_diameter_m / _MM:g} mm dish; "
+                         f"the workspace ends at {radius:.1f} mm from its centre")
     body = predict_body(path, length_mm, sample_mm=cfg.sample_mm)
     controller = TipController(rig, controller_config)
     # The dipole model holds inside the dish only (it is singular at a coil's centre); a sample
