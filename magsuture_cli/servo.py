@@ -245,7 +245,10 @@ def _check_outputs(log_file: str, record_video: str | None, source: str, inputs:
 
         labels = labels_path_for(Path(record_video))
         if source == "sim":
+            from magsuture.formats.labels import refuse_replacing_work
+
             check_output(labels, "labels", inputs=[*inputs, log_file], option="--record-video's labels")
+            refuse_replacing_work(labels, option="--record-video's labels")
 
 
 def _occluders(path, cam, source: str):

@@ -375,3 +375,20 @@ def test_a_read_only_folder_is_refused_before_work(capsys, tmp_path, dish, monke
     code, err = run(capsys, "simulate", "video", "--category", "A", "--out", tmp_path / "ro" / "v.mp4", *TINY)
     assert code == 1 and "Read-only file system" in one_line_error(err)
     assert files_in(tmp_path) == ["dish.png", "ro"] and files_in(tmp_path / "ro") == []
+
+
+def test_a_simulation_never_replaces_labels_made_by_hand_or_imported(capsys, tmp_path):
+    """Found by a hostile pass: simulate (and servo --record-video) wrote exact labels over imported ones."""
+    from magsuture.formats.labels import read_labels, write_labels
+
+    sim_video = tmp_path / "a.mp4"
+    code, err = run(capsys, "simulate", "video", "--category", "A", "--out", sim_video, *TINY)
+    assert code == 0, err
+    labels = read_labels(tmp_path / "a.labels.h5")
+    labels.source = "annotate"
+    write_labels(tmp_path / "b.labels.h5", labels)
+    code, err = run(capsys, "simulate", "video", "--category", "A", "--out", tmp_path / "b.mp4", *TINY)
+    assert code == 1 and "holds labels from annotate, not from a simulation" in one_line_error(err)
+    assert read_labels(tmp_path / "b.labels.h5").source == "annotate" and not (tmp_path / "b.mp4").exists()
+    code, err = run(capsys, "simulate", "video", "--category", "A", "--out", sim_video, *TINY)
+    assert code == 0, err  # a rerun replaces its own simulated labels

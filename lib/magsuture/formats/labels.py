@@ -39,12 +39,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from magsuture.errors import FormatError
+from magsuture.errors import FormatError, InputError
 from magsuture.formats.common import atomic_path
 from magsuture.formats.h5common import open_h5, read_attrs, read_checked, write_stamp
 from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration
 
 __all__ = [
+    "refuse_replacing_work",
     "KIND",
     "VERSION",
     "CATEGORIES",
@@ -67,6 +68,32 @@ ORIGIN = {"unlabelled": 0, "manual": 1, "interpolated": 2, "model": 3, "simulate
 EXACT_DISH_METHOD = "simulated"
 """The dish ``method`` of a calibration known exactly (msx simulate drew the dish), never replaced by an estimate."""
 _FINGERPRINT_CHUNK = 2**20
+
+
+def refuse_replacing_work(path: os.PathLike | str, option: str) -> None:
+    """Refuse to write simulated labels over a labels file that holds anything but simulated labels.
+
+    A person's labels (``annotate``) and imported ones are work a simulation cannot give back;
+    only an earlier simulation's exact labels (``source = 'simulate'``) are replaced.
+
+    Raises
+    ------
+    InputError
+        Naming the option, the file and where its labels came from.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            source = f.attrs.get("source", "")
+    except OSError:
+        return  # not readable as HDF5: check_output judges it
+    if isinstance(source, bytes):
+        source = source.decode(errors="replace")
+    if source != "simulate":
+        raise InputError(f"{option} {path}: holds labels from {source or 'an unknown source'}, not from a simulation; "
+                         "a simulation replaces only simulated labels (choose another name, or move them first)")
 
 
 def video_fingerprint(path: os.PathLike | str) -> str:

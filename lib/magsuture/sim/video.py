@@ -20,7 +20,8 @@ import numpy as np
 
 from magsuture.errors import ConfigError, InputError
 from magsuture.formats.common import atomic_path
-from magsuture.formats.labels import CATEGORIES, ORIGIN, TissuePolygon, VideoLabels, video_fingerprint, write_labels
+from magsuture.formats.labels import (CATEGORIES, ORIGIN, TissuePolygon, VideoLabels, refuse_replacing_work, video_fingerprint,
+                                      write_labels)
 from magsuture.formats.outputs import check_output
 from magsuture.formats.recipe import MANIFEST_KIND, Recipe, read_manifest, recipe_problem, trial_problem, write_manifest
 from magsuture.rig import Rig, load_rig
@@ -128,7 +129,8 @@ def check_trial_outputs(out: os.PathLike | str, inputs: Iterable[os.PathLike | s
     if out.suffix.lower() not in VIDEO_SUFFIXES:
         raise InputError(f"{option} {out}: expected a video file name ({', '.join(VIDEO_SUFFIXES)}; found suffix '{out.suffix}')")
     check_output(out, "video", inputs, option=option)  # by content: a text file named v.mp4 is kept
-    check_output(labels_path_for(out), "labels", [*inputs, out], option=f"{option} (labels beside the video)")
+    labels = check_output(labels_path_for(out), "labels", [*inputs, out], option=f"{option} (labels beside the video)")
+    refuse_replacing_work(labels, option=f"{option} (labels beside the video)")
 
 
 def simulate_video(
