@@ -226,6 +226,22 @@ def test_out_that_is_the_init_from_model_is_refused(tmp_path):
     assert (tmp_path / "m" / "weights.pt").read_bytes() == before
 
 
+def test_out_holding_another_kind_or_unwritable_is_refused(tmp_path):
+    """Found by a hostile pass: train wrote its model over a folder whose model.yaml was a path file."""
+    from magsuture.formats.common import write_yaml
+
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
+    (tmp_path / "fw").mkdir()
+    write_yaml(tmp_path / "fw" / "model.yaml", "path", 1, {"speed_mm_s": 1.0})
+    out = _msx("train", str(ds), "--out", str(tmp_path / "fw"), "--preset", "tiny", "--max-steps", "1")
+    assert out.returncode == 1 and "holds a 'path' file" in out.stderr, out.stderr
+    assert "msx_format: path" in (tmp_path / "fw" / "model.yaml").read_text()
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    out = _msx("train", str(ds), "--out", str(blocker / "m"), "--preset", "tiny", "--max-steps", "1")
+    assert out.returncode == 1 and out.stderr.startswith("msx: error: --out"), out.stderr
+
+
 def test_amp_on_a_cpu_without_native_bf16_trains_in_fp32_with_a_notice(tmp_path, monkeypatch, caplog):
     import magsuture.nn.train as train_module
 
