@@ -374,3 +374,14 @@ def test_numeric_options_are_finite_and_bounded(tmp_path, video, option, value):
     res = msx("annotate", video, "--out", out, "--no-browser", option, value)
     assert res.returncode == 2 and option in res.stderr and "Traceback" not in res.stderr, res.stderr
     assert not out.exists()
+
+
+def test_import_of_a_binary_file_named_csv_is_one_line(tmp_path):
+    """Found by a hostile pass: an HDF5 file given as --import x.csv was a UnicodeDecodeError."""
+    from magsuture.annotate.exchange import read_keypoints_csv
+    from magsuture.errors import FormatError
+
+    bad = tmp_path / "x.csv"
+    bad.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(range(256)) * 4)
+    with pytest.raises(FormatError, match="not a text file"):
+        read_keypoints_csv(bad)

@@ -282,3 +282,14 @@ def test_progress_lines_when_stderr_is_no_terminal(tmp_path):
     lines = [line for line in out.stderr.splitlines() if line.startswith("train: ")]
     assert any(line.startswith("train: 3/3 steps") for line in lines), out.stderr
     assert all(k in lines[-1] for k in ("steps/s", "ETA", "loss")), lines[-1]
+
+
+def test_resume_from_a_cut_checkpoint_is_one_line(tmp_path):
+    """Found by a hostile pass: a truncated checkpoint.pt gave an internal error on --resume."""
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
+    train_model(ds, tmp_path / "m", TrainConfig(preset="tiny", max_steps=1, batch_size=2))
+    ckpt = tmp_path / "m" / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2])
+    out = _msx("train", str(ds), "--out", str(tmp_path / "m"), "--preset", "tiny", "--max-steps", "2", "--resume")
+    assert out.returncode == 1 and "checkpoint.pt: truncated or corrupt checkpoint" in out.stderr, out.stderr
+    assert "internal error" not in out.stderr

@@ -141,6 +141,14 @@ def _check_unique(path, rows: list[KeypointRow]) -> list[KeypointRow]:
 
 
 def read_keypoints_csv(path: os.PathLike | str) -> list[KeypointRow]:
+    """Read the keypoint CSV (layout in the module docstring), sorted by frame; a file that is no text is refused."""
+    try:
+        return _read_keypoints_csv(path)
+    except UnicodeDecodeError:
+        raise FormatError(f"{path}: not a text file (not UTF-8); expected a keypoint CSV") from None
+
+
+def _read_keypoints_csv(path: os.PathLike | str) -> list[KeypointRow]:
     """Read the keypoint CSV (layout in the module docstring), sorted by frame.
 
     Raises

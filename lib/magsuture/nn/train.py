@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from magsuture.errors import ConfigError, InputError
+from magsuture.errors import ConfigError, FormatError, InputError
 from magsuture.formats.common import atomic_path, read_yaml, reject_unknown_keys, write_yaml
 from magsuture.formats.dataset import DatasetReader
 from magsuture.nn.augment import AugmentConfig, augment_sample, normalize_array
@@ -490,7 +490,13 @@ def train_model(
         if resume:
             if not ckpt_path.is_file():
                 raise InputError(f"{ckpt_path}: no checkpoint to resume from")
-            ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
+            try:
+                ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
+            except Exception as exc:  # noqa: BLE001 - a cut or damaged archive raises anything (RuntimeError, EOFError ...)
+                raise FormatError(f"{ckpt_path}: truncated or corrupt checkpoint ({exc.__class__.__name__}); "
+                                  "run without --resume to start again") from None
+            if not isinstance(ckpt, dict):
+                raise FormatError(f"{ckpt_path}: holds a {type(ckpt).__name__}, not an msx training checkpoint")
             if ckpt.get("net_config") != net_config.to_dict():
                 raise InputError(f"{ckpt_path}: was trained with network {ckpt.get('net_config')}, not {net_config.to_dict()}")
             model.load_state_dict(ckpt["model"])
