@@ -63,7 +63,7 @@ def command(labels: tuple[str, ...], out: str, size: int, fps: float, skip_bad: 
 def _check_preview_dir(pdir: Path, inputs: list, *, explicit: bool) -> None:
     """Refuse a preview folder that is an input or an existing file."""
     from magsuture.errors import InputError
-    from magsuture.formats.outputs import same_file
+    from magsuture.formats.outputs import check_output, check_writable, same_file
 
     option = "--preview-dir" if explicit else "--preview (its folder)"
     for inp in inputs:
@@ -71,6 +71,11 @@ def _check_preview_dir(pdir: Path, inputs: list, *, explicit: bool) -> None:
             raise InputError(f"{option} {pdir}: is also a file of this command ({inp}); choose another folder")
     if pdir.exists() and not pdir.is_dir():
         raise InputError(f"{option} {pdir}: exists and is a file; expected a folder")
+    # Probed now, before the data set is built: a folder that cannot be written must not cost the build.
+    check_writable(pdir, option, folder=True)
+    if pdir.is_dir():  # the previews are sample_NNNNNN.png: each may replace only an image
+        for png in pdir.glob("sample_*.png"):
+            check_output(png, "image", inputs, option=option)
 
 
 def _write_previews(dataset: Path, pdir: Path, n_preview: int, seed: int) -> int:

@@ -231,3 +231,26 @@ def test_large_samples_are_written_in_small_batches(tmp_path):
             assert len(w._buffers["samples"]) * 4 * size * size <= FLUSH_BYTES
     with DatasetReader(tmp_path / "d.h5") as r:
         assert len(r) == 6
+
+
+def test_preview_folder_is_checked_before_the_build(tmp_path):
+    """Found by a hostile pass: an unwritable --preview-dir failed after the data set was written; a text file named
+    like a preview was replaced."""
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    labels = tmp_path / "none.labels.h5"  # never read: the refusal comes first
+    labels.write_bytes(b"")
+    out = tmp_path / "d.h5"
+    r = subprocess.run([sys.executable, "-m", "magsuture_cli.main", "build-masks", str(labels), "--out", str(out), "--size", "64",
+                        "--preview", "2", "--preview-dir", str(blocker / "pv")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "--preview-dir" in r.stderr and not out.exists(), r.stderr
+    pv = tmp_path / "pv"
+    pv.mkdir()
+    (pv / "sample_000001.png").write_text("my notes")
+    r = subprocess.run([sys.executable, "-m", "magsuture_cli.main", "build-masks", str(labels), "--out", str(out), "--size", "64",
+                        "--preview", "2", "--preview-dir", str(pv)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1 and "a file msx did not write" in r.stderr and not out.exists(), r.stderr
+    assert (pv / "sample_000001.png").read_text() == "my notes"
