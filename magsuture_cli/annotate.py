@@ -26,12 +26,9 @@ def _open_browser(url: str) -> bool:
 def _check_export(path: str, option: str, inputs: list[Path | str | None]) -> None:
     """Refuse an export over an input or over a file that is not a keypoint file an export wrote."""
     from magsuture.annotate.exchange import is_keypoint_file
-    from magsuture.errors import InputError
-    from magsuture.formats.outputs import check_output, same_file
+    from magsuture.formats.outputs import check_output, refuse_inputs
 
-    for inp in inputs:
-        if inp is not None and same_file(path, inp):
-            raise InputError(f"{option} {path}: is also an input of this command ({inp}); choose another output")
+    refuse_inputs(path, inputs, option)
     if Path(path).is_file() and is_keypoint_file(path):
         return  # an earlier export: a rerun replaces it
     check_output(path, "keypoints", inputs, option=option)

@@ -63,12 +63,10 @@ def command(labels: tuple[str, ...], out: str, size: int, fps: float, skip_bad: 
 def _check_preview_dir(pdir: Path, inputs: list, *, explicit: bool) -> None:
     """Refuse a preview folder that is an input or an existing file."""
     from magsuture.errors import InputError
-    from magsuture.formats.outputs import check_output, check_writable, same_file
+    from magsuture.formats.outputs import check_output, check_writable, refuse_inputs
 
     option = "--preview-dir" if explicit else "--preview (its folder)"
-    for inp in inputs:
-        if same_file(pdir, inp):
-            raise InputError(f"{option} {pdir}: is also a file of this command ({inp}); choose another folder")
+    refuse_inputs(pdir, inputs, option, what="folder")
     if pdir.exists() and not pdir.is_dir():
         raise InputError(f"{option} {pdir}: exists and is a file; expected a folder")
     # Probed now, before the data set is built: a folder that cannot be written must not cost the build.

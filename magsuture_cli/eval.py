@@ -288,16 +288,14 @@ def check_report_outputs(out: Path, inputs, plots: bool) -> None:
     report; the plots only images. None of them may be one of the command's inputs.
     """
     from magsuture.errors import InputError
-    from magsuture.formats.outputs import check_output, file_kind, same_file
+    from magsuture.formats.outputs import check_output, file_kind, refuse_inputs
     from magsuture.metrics.report import CSV_NAME, KIND, JSON_NAME
 
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: is a file; expected a folder for metrics.json, metrics.csv and the plots")
     json_path, csv_path = out / JSON_NAME, out / CSV_NAME
     for path in (json_path, csv_path):
-        for inp in inputs:
-            if same_file(path, inp):
-                raise InputError(f"--out {path}: is also an input of this command ({inp}); choose another output")
+        refuse_inputs(path, inputs)
     json_kind = file_kind(json_path) if json_path.is_file() else None
     if json_path.is_dir() or (json_path.exists() and json_kind != KIND):
         holds = f"a '{json_kind}' file" if json_kind else "a file msx did not write"

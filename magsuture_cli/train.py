@@ -57,8 +57,6 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
     import shlex
     import sys
 
-    from magsuture.errors import InputError
-
     if import_smp:
         from magsuture.nn.io import import_smp_checkpoint
 
@@ -104,12 +102,9 @@ def _check_out_folder(out: str, inputs: list) -> None:
     a file, one msx cannot write in, or one whose model card or run config is a file of another kind."""
     from pathlib import Path
 
-    from magsuture.errors import InputError
-    from magsuture.formats.outputs import check_output, check_writable, same_file
+    from magsuture.formats.outputs import check_output, check_writable, refuse_inputs
 
-    for inp in inputs:
-        if inp is not None and same_file(out, inp):
-            raise InputError(f"--out {out}: is also an input of this command ({inp}); choose another folder")
+    refuse_inputs(out, inputs, what="folder")
     check_writable(Path(out), "--out", folder=True)
     for name, kind in (("model.yaml", "model"), ("train_config.yaml", "train_config")):
         check_output(Path(out) / name, kind, inputs=[i for i in inputs if i is not None], option="--out")

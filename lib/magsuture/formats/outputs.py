@@ -20,7 +20,7 @@ from pathlib import Path
 
 from magsuture.errors import InputError
 
-__all__ = ["VIDEO_SUFFIXES", "file_kind", "check_output", "check_writable", "same_file"]
+__all__ = ["VIDEO_SUFFIXES", "file_kind", "check_output", "check_writable", "refuse_inputs", "same_file"]
 
 VIDEO_SUFFIXES = {".mp4", ".avi", ".mkv", ".mov", ".m4v", ".mpg", ".mpeg", ".webm"}
 _IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
@@ -123,6 +123,14 @@ def same_file(a: os.PathLike | str, b: os.PathLike | str) -> bool:
     return os.path.realpath(a) == os.path.realpath(b)
 
 
+def refuse_inputs(path: os.PathLike | str, inputs: Iterable[os.PathLike | str | None], option: str = "--out", *,
+                  what: str = "output") -> None:
+    """Refuse an output (``what``: ``output`` or ``folder``) that is the same file as one of ``inputs`` (None skipped)."""
+    for inp in inputs:
+        if inp is not None and same_file(path, inp):
+            raise InputError(f"{option} {path}: is also an input of this command ({inp}); choose another {what}")
+
+
 def check_writable(path: os.PathLike | str, option: str = "--out", *, folder: bool = False) -> None:
     """Refuse, before any work, an output this process cannot write.
 
@@ -180,9 +188,7 @@ def check_output(
         Naming the option, the file and what it holds, or the folder it cannot be written in.
     """
     path = Path(path)
-    for inp in inputs:
-        if inp is not None and same_file(path, inp):
-            raise InputError(f"{option} {path}: is also an input of this command ({inp}); choose another output")
+    refuse_inputs(path, inputs, option)
     if path.is_dir():
         raise InputError(f"{option} {path}: is a folder; expected a file name")
     check_writable(path, option)
