@@ -79,22 +79,14 @@ def _json_kind(path: Path) -> str | None:
 
 
 def _h5_kind(path: Path) -> str | None:
-    import h5py
+    from magsuture.formats.h5common import open_h5
 
     try:
-        with h5py.File(path, "r", locking=False) as f:
+        # open_h5 reads a killed stream writer's file too, and refuses a cut one without HDF5's retries.
+        with open_h5(path, "any") as f:
             kind = f.attrs.get("msx_format")
-    except (OSError, ValueError):
-        from magsuture.formats.h5common import h5_truncation, open_swmr
-
-        if h5_truncation(path):
-            return None  # SWMR opens skip the end-of-file check: a cut file would spin in HDF5's retries
-        try:
-            # A stream writer killed in SWMR mode (SIGKILL) leaves the "open for write" flag set; SWMR readers get past it.
-            with open_swmr(path, locking=False) as f:
-                kind = f.attrs.get("msx_format")
-        except (OSError, ValueError):
-            return None
+    except (InputError, OSError, ValueError):
+        return None
     if isinstance(kind, bytes):
         kind = kind.decode(errors="replace")
     return str(kind) if kind is not None else None
