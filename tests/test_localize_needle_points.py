@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magsuture.errors import InputError
-from magsuture.localize.needle_points import densest_window_along, extreme_points_along, grow_needle_points, max_distance
+from magsuture.localize.needle_points import extreme_points_along, grow_needle_points, max_distance
 
 
 def segment(u0: float, u1: float, v: float = 50.0, width: int = 4) -> np.ndarray:
@@ -55,20 +55,3 @@ def test_extreme_points_along_the_line():
 def test_needs_a_cluster():
     with pytest.raises(InputError, match="non-empty"):
         grow_needle_points([np.zeros((0, 2))], needle_length_px=10.0)
-
-
-def test_densest_window_keeps_the_needle_and_drops_a_thinner_thread_in_line():
-    needle = segment(20, 119, width=4)  # 100 px long, 4 px wide
-    thread = segment(120, 159, width=1)  # 40 px in line with it, 1 px wide
-    pts = np.concatenate([needle, thread])
-    keep = densest_window_along(pts, np.array([0.0, 51.5]), np.array([1.0, 0.0]), 105.0)
-    assert keep[: len(needle)].all()
-    assert not keep[len(needle) + 10 :].any()  # at most the first 5 px of thread survive
-    lo, hi = extreme_points_along(pts[keep], np.array([0.0, 51.5]), np.array([1.0, 0.0]))
-    assert lo[0] == 20.0 and hi[0] <= 125.0
-
-
-def test_densest_window_keeps_everything_shorter_than_the_window():
-    pts = segment(0, 50)
-    assert densest_window_along(pts, np.zeros(2), np.array([0.0, 1.0]), 10.0).all()  # spans 3 px across
-    assert densest_window_along(pts, np.zeros(2), np.array([1.0, 0.0]), 60.0).all()

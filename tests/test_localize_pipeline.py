@@ -80,21 +80,6 @@ def test_bar_beats_a_shorter_look_alike():
     assert abs(angle_difference(est.theta, theta)) < math.radians(1.0)
 
 
-def test_a_thread_in_line_with_the_tail_does_not_lengthen_the_needle():
-    rng = np.random.default_rng(3)
-    center, theta = np.array([2.0, -3.0]), math.radians(35.0)
-    mask = draw_needle(empty(), center, theta)
-    h = np.array([math.cos(theta), math.sin(theta)])
-    # 8 mm of thread, a third of the needle's width, straight out of the tail.
-    thread_center = center - (NEEDLE_LENGTH_MM / 2 + 4.0) * h
-    draw_needle(mask, thread_center, theta, length_mm=8.0, width_mm=NEEDLE_DIAMETER_MM / 3)
-    est = localize_mask(mask, bits_for(theta), GEO, LocalizerConfig(max_length_factor=1.05), rng=rng)
-    assert est.status == Status.OK
-    assert np.linalg.norm(est.center_mm - center) < 0.3
-    paper = localize_mask(mask, bits_for(theta), GEO, rng=rng)  # the default: the paper's ends
-    assert np.linalg.norm(paper.center_mm - center) > 3.0  # the paper's pipeline takes the thread's end for the tail
-
-
 def test_needle_half_under_tissue_is_placed_from_its_visible_tail():
     rng = np.random.default_rng(2)
     center, theta = np.array([5.0, -3.0]), math.radians(-35.0)

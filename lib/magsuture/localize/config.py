@@ -67,28 +67,8 @@ class LocalizerConfig:
         Most RANSAC hypotheses (200).
     ransac_stop_probability : float
         Early-stop confidence of RANSAC (0.999).
-    drop_small_after_ransac : bool
-        Drop clusters left with fewer than ``N_min`` inliers before Algorithm 1
-        (a look-alike crossing the needle's line leaves a few inliers that could
-        stretch the needle; the paper's rule for clusters, applied once more).
-    refit_needle_line : bool
-        Refit the line by least squares on the final needle points (RANSAC's
-        line was fitted to the inliers of every cluster).
     length_factor : float
         Algorithm 1's bound in needle lengths (paper: 1.1).
-    max_length_factor : float or None
-        A needle is never longer than itself: when the needle points span more
-        than ``max_length_factor`` needle lengths along the line (a suture thread
-        leaving the tail in line, a look-alike touching an end), keep the
-        needle-long window (one length) holding the most points (the thread is thinner than
-        the needle, so fewer mask pixels per millimetre). None: off (the paper),
-        the default: with the shipped model on the 16 evaluation clips, 1.05 moved
-        the centre RMS 1.76 -> 1.67 mm in B but 2.35 -> 2.44 mm in D, and raised D's
-        incorrect detections 28 -> 33%.
-    endpoint_extension_px : float
-        Each visible end moved outward by this much (0: the masks the network
-        learns from are drawn with ``cv2.fillPoly``, whose extreme pixel centres
-        already lie 0.3 +- 0.3 px beyond the true end for a needle-wide bar).
     visibility_threshold : float
         ``tip_visible``/``tail_visible`` above it mean visible (0.5).
     rotate_retry : bool
@@ -184,11 +164,7 @@ class LocalizerConfig:
     ransac_residual_threshold: float = 3.0
     ransac_max_trials: int = 200
     ransac_stop_probability: float = 0.999
-    drop_small_after_ransac: bool = True
-    refit_needle_line: bool = True
     length_factor: float = DEFAULT_LENGTH_FACTOR
-    max_length_factor: float | None = None
-    endpoint_extension_px: float = 0.0
     visibility_threshold: float = 0.5
     rotate_retry: bool = True
     end_check: bool = True
@@ -275,12 +251,8 @@ class LocalizerConfig:
             raise bad("ransac_stop_probability", "a number in (0, 1)")
         if not (float(self.crop_margin) >= 0.0):
             raise bad("crop_margin", "a non-negative fraction")
-        if self.max_length_factor is not None and not (math.isfinite(float(self.max_length_factor)) and float(self.max_length_factor) >= 1.0):
-            raise bad("max_length_factor", "a number of needle lengths >= 1, or null")
         if not (math.isfinite(float(self.end_trace_max_gap_mm)) and float(self.end_trace_max_gap_mm) >= 0.0):
             raise bad("end_trace_max_gap_mm", "a non-negative number of millimetres")
-        if not math.isfinite(float(self.endpoint_extension_px)):
-            raise bad("endpoint_extension_px", "a finite number of pixels")
         for name in ("dbscan_min_samples", "ransac_max_trials"):
             if int(getattr(self, name)) < 1:
                 raise bad(name, "an integer of at least 1")

@@ -23,7 +23,6 @@ __all__ = [
     "grow_needle_points",
     "max_distance",
     "extreme_points_along",
-    "densest_window_along",
 ]
 
 DEFAULT_LENGTH_FACTOR = 1.1
@@ -138,39 +137,3 @@ def extreme_points_along(
     t = (p - c) @ d
     lo, hi = float(t.min()) - extension_px, float(t.max()) + extension_px
     return c + lo * d, c + hi * d
-
-
-def densest_window_along(points: np.ndarray, point: np.ndarray, direction: np.ndarray, window_px: float) -> np.ndarray:
-    """Which points lie in the ``window_px``-long stretch of the line holding the most of them.
-
-    Used to cut a needle's point set back to the needle's own length: a suture
-    thread leaving the tail in line with the needle, or a look-alike touching one
-    end, lengthens the visible segment, and the pixels of a thinner object are
-    fewer per unit length than the needle's.
-
-    Parameters
-    ----------
-    points : numpy.ndarray, shape (N, 2)
-    point, direction : numpy.ndarray, shape (2,)
-        The line ``point + t * direction`` (``direction`` a unit vector).
-    window_px : float
-        Length of the window along the line.
-
-    Returns
-    -------
-    numpy.ndarray of bool, shape (N,)
-        The points inside the best window (all of them when they span less than
-        the window). Ties go to the window nearest the middle of the points.
-    """
-    p = np.asarray(points, dtype=float)
-    t = (p - np.asarray(point, dtype=float)) @ np.asarray(direction, dtype=float)
-    if len(t) == 0 or float(t.max() - t.min()) <= window_px:
-        return np.ones(len(t), dtype=bool)
-    ts = np.sort(t)
-    # Windows starting at each point: [ts[i], ts[i] + window].
-    counts = np.searchsorted(ts, ts + window_px, side="right") - np.arange(len(ts))
-    best = counts == counts.max()
-    middle = 0.5 * (ts[0] + ts[-1])
-    starts = ts[best]
-    start = float(starts[np.argmin(np.abs(starts + 0.5 * window_px - middle))])
-    return (t >= start) & (t <= start + window_px)

@@ -33,9 +33,9 @@ from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
 from magsuture.localize.end_trace import cut_thread_tail, extend_tip, trace_ends
 from magsuture.localize.expectation import Expectation, expectation_region, expected_segment_net, near_segment
-from magsuture.localize.needle_points import NeedlePoints, densest_window_along, extreme_points_along, grow_needle_points
+from magsuture.localize.needle_points import NeedlePoints, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
-from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
+from magsuture.localize.ransac import LineFit, fit_line_ransac
 from magsuture.localize.result import STAGE_NAMES, LocalizationResult, PoseEstimate, Status, TrackStatus
 from magsuture.localize.tracking import Tracker
 
@@ -308,24 +308,8 @@ def analyse_mask(
         return fail(status, f"RANSAC: {line.reason}", clusters=clusters, line=line, n_points=line.n_inliers)
 
     inlier_clusters = [clusters.points[(clusters.labels == k) & line.inliers] for k in range(clusters.n_clusters)]
-    if config.drop_small_after_ransac:
-        big = [c if len(c) >= n_min else c[:0] for c in inlier_clusters]
-        if any(len(c) for c in big):
-            inlier_clusters = big
     needle = grow_needle_points(inlier_clusters, needle_length_px=length_px, length_factor=config.length_factor)
-    if config.refit_needle_line and len(needle.points) >= 2:
-        point, direction = fit_line_lsq(needle.points)
-    else:
-        point, direction = line.point, line.direction
-    t = (needle.points - point) @ direction
-    if config.max_length_factor is not None and float(t.max() - t.min()) > config.max_length_factor * length_px:
-        # Longer than the needle can be: keep the needle's own length (+1 px for the rasterised ends).
-        keep = densest_window_along(needle.points, point, direction, length_px + 1.0)
-        if not keep.all() and keep.sum() >= 2:
-            needle = replace(needle, points=needle.points[keep])
-            if config.refit_needle_line:
-                point, direction = fit_line_lsq(needle.points)
-    end_lo, end_hi = extreme_points_along(needle.points, point, direction, extension_px=config.endpoint_extension_px)
+    end_lo, end_hi = extreme_points_along(needle.points, line.point, line.direction)
     t5 = clock()
     timings["needle_points"] = (t5 - t4) * 1e3
 
