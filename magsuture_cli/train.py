@@ -15,7 +15,7 @@ _INDEX = Number(0, integer=True)
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Run / model directory to write.")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False), default=None,
               help="YAML whose keys mirror these options (preset, epochs, batch_size, lr, folds, fold, test_videos, seed, "
-                   "threads, device, amp, encoder_weights, init_from, max_steps, augment: {...}, loss: {...}); flags override it.")
+                   "threads, device, amp, encoder_weights, init_from, fine_tune, max_steps, augment: {...}, loss: {...}); flags override it.")
 @click.option("--preset", type=click.Choice(["paper", "fast", "tiny"]), default=None,
               help="Network configuration: paper (smp Unet mobilenet_v2), fast, tiny.  "
                    "[default: the --init-from model's (or the resumed run's), else paper]")
@@ -38,7 +38,8 @@ _INDEX = Number(0, integer=True)
               help="Local torchvision-format ImageNet MobileNetV2 state_dict to start the encoder from.")
 @click.option("--init-from", default=None,
               help="Start from the weights of this model directory or model name, e.g. msx-fast-sim (fine-tuning: the "
-                   "network and input size are the model's). Fresh optimiser and step count.")
+                   "network and input size are the model's). Fresh optimiser and step count; trains the decoder and mask head, "
+                   "the encoder and direction bits stay the model's (config fine_tune: all trains every weight).")
 @click.option("--resume", is_flag=True, help="Continue the run in --out from its checkpoint.")
 @click.option("--import-smp", "import_smp", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Instead of training: convert a segmentation_models_pytorch checkpoint of Unet('mobilenet_v2') into --out.")

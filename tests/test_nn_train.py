@@ -110,6 +110,31 @@ def test_init_from_starts_at_another_models_weights(tmp_path):
     assert any((fresh[n] - p).abs().max() > 1e-2 for n, p in first.items())
 
 
+def test_fine_tuning_keeps_the_encoder_and_the_bits_and_moves_the_decoder(tmp_path):
+    ds = _tiny_dataset(tmp_path / "d.h5", n_videos=2, per_video=2)
+    base = TrainConfig(preset="tiny", epochs=1, batch_size=2, lr=1e-2, max_steps=2, optimizer="adam", seed=1)
+    train_model(ds, tmp_path / "first", base)
+    tune = TrainConfig(**{**base.__dict__, "max_steps": 3, "seed": 5, "init_from": str(tmp_path / "first")})
+    train_model(ds, tmp_path / "tuned", tune)
+    train_model(ds, tmp_path / "all", TrainConfig(**{**tune.__dict__, "fine_tune": "all"}))
+    first, tuned, every = (load_model(tmp_path / n).eval() for n in ("first", "tuned", "all"))
+    moved = lambda a, b, part: max(float((p - dict(b.named_parameters())[n]).abs().max())  # noqa: E731
+                                   for n, p in a.named_parameters() if n.startswith(part))
+    assert moved(first, tuned, "encoder.") == 0.0 and moved(first, tuned, "classification_head.") == 0.0
+    assert moved(first, tuned, "decoder.") > 1e-4
+    assert moved(first, every, "encoder.") > 1e-4
+    x = torch.randn(2, 3, 64, 64)
+    with torch.no_grad():
+        torch.testing.assert_close(tuned(x)[1], first(x)[1])  # the same direction and visibility bits
+        for name, buf in first.encoder.named_buffers():  # batch-norm statistics included
+            torch.testing.assert_close(dict(tuned.encoder.named_buffers())[name], buf)
+
+
+def test_fine_tune_choice_is_validated():
+    with pytest.raises(ConfigError, match="fine_tune must be one of decoder, all"):
+        TrainConfig(fine_tune="head")
+
+
 def test_init_from_a_different_network_is_refused(tmp_path):
     ds = _tiny_dataset(tmp_path / "d.h5", n_videos=1, per_video=2)
     train_model(ds, tmp_path / "tiny", TrainConfig(preset="tiny", max_steps=1, batch_size=2))

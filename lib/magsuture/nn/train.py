@@ -48,6 +48,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 CONFIG_KIND = "train_config"
 _RUN_RECORD_KEYS = ("dataset", "net", "train_videos")
+FINE_TUNE_CHOICES = ("decoder", "all")
 CHECKPOINT = "checkpoint.pt"
 
 
@@ -91,6 +92,12 @@ class TrainConfig:
         (fine-tuning, e.g. the shipped model on a lab's own labelled videos); its network
         must match this run's, its input size the dataset's. The
         optimiser, step and epoch start afresh. Ignored by ``resume`` (the checkpoint wins).
+    fine_tune : str
+        What a run with ``init_from`` trains. ``decoder`` (default): the decoder and the mask
+        head only; the encoder (batch-norm statistics included) and the bits' head keep the
+        starting model's weights, so its direction and visibility bits come out unchanged
+        (a few hundred frames of a lab's video, each clip holding one heading, taught the
+        whole network the wrong tip: docs/notes/2026-12-24-robustness.md). ``all``: every weight.
     eval_every : int
         Evaluate on the held-out videos every this many epochs (and at the end).
     checkpoint_every_s : float
@@ -114,6 +121,7 @@ class TrainConfig:
     amp: bool = False
     encoder_weights: str | None = None
     init_from: str | None = None
+    fine_tune: str = "decoder"
     eval_every: int = 5
     checkpoint_every_s: float = 120.0
     augment: AugmentConfig = field(default_factory=AugmentConfig)
@@ -126,6 +134,8 @@ class TrainConfig:
             raise ConfigError(f"training: fold {self.fold} is not in 0..{self.folds - 1}")
         if self.optimizer not in ("rmsprop", "adam"):
             raise ConfigError(f"training: optimizer must be rmsprop or adam, got {self.optimizer!r}")
+        if self.fine_tune not in FINE_TUNE_CHOICES:
+            raise ConfigError(f"training: fine_tune must be one of {', '.join(FINE_TUNE_CHOICES)}, got {self.fine_tune!r}")
         object.__setattr__(self, "test_videos", tuple(self.test_videos))
         if self.decoder_channels is not None:
             object.__setattr__(self, "decoder_channels", tuple(int(c) for c in self.decoder_channels))
@@ -387,6 +397,33 @@ def _network_difference(a: NetConfig, b: NetConfig) -> str:
     return ", ".join(f"{k} {da[k]} against {db[k]}" for k in da if da[k] != db[k])
 
 
+def _read_checkpoint(path: Path, net_config: NetConfig) -> dict:
+    """The checkpoint of the run to resume, checked against this run's network."""
+    if not path.is_file():
+        raise InputError(f"{path}: no checkpoint to resume from")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - a cut or damaged archive raises anything (RuntimeError, EOFError ...)
+        raise FormatError(f"{path}: truncated or corrupt checkpoint ({exc.__class__.__name__}); "
+                          "run without --resume to start again") from None
+    if not isinstance(ckpt, dict):
+        raise FormatError(f"{path}: holds a {type(ckpt).__name__}, not an msx training checkpoint")
+    if ckpt.get("net_config") != net_config.to_dict():
+        raise InputError(f"{path}: was trained with network {ckpt.get('net_config')}, not {net_config.to_dict()}")
+    return ckpt
+
+
+def _frozen_parts(model: NeedleNet, config: TrainConfig) -> list[torch.nn.Module]:
+    """The parts of ``model`` a fine-tuning run keeps as they are (``config.fine_tune``), their weights frozen."""
+    if not config.init_from or config.fine_tune == "all":
+        return []
+    parts = [model.encoder, model.classification_head]
+    for part in parts:
+        part.requires_grad_(False)
+    log.info("fine-tuning the decoder and the mask head; the encoder and the bits' head stay %s's", config.init_from)
+    return parts
+
+
 def _amp_for(device: torch.device, amp: bool) -> bool:
     """Whether to autocast: always on CUDA; on a CPU only with native bf16, else fp32 and a notice."""
     if not amp or device.type != "cpu" or has_native_bf16():
@@ -482,23 +519,19 @@ def train_model(
             model.load_state_dict(start.state_dict())
             log.info("starting from the weights of %s", config.init_from)
         model.to(device)
-        optimizer = (torch.optim.RMSprop if config.optimizer == "rmsprop" else torch.optim.Adam)(model.parameters(), lr=config.lr)
         rng = np.random.default_rng(config.seed + rank)
         torch.manual_seed(config.seed)
         epoch, step = 0, 0
         ckpt_path = out_dir / CHECKPOINT
-        if resume:
-            if not ckpt_path.is_file():
-                raise InputError(f"{ckpt_path}: no checkpoint to resume from")
-            try:
-                ckpt = torch.load(ckpt_path, map_location=device, weights_only=False)
-            except Exception as exc:  # noqa: BLE001 - a cut or damaged archive raises anything (RuntimeError, EOFError ...)
-                raise FormatError(f"{ckpt_path}: truncated or corrupt checkpoint ({exc.__class__.__name__}); "
-                                  "run without --resume to start again") from None
-            if not isinstance(ckpt, dict):
-                raise FormatError(f"{ckpt_path}: holds a {type(ckpt).__name__}, not an msx training checkpoint")
-            if ckpt.get("net_config") != net_config.to_dict():
-                raise InputError(f"{ckpt_path}: was trained with network {ckpt.get('net_config')}, not {net_config.to_dict()}")
+        ckpt = _read_checkpoint(ckpt_path, net_config) if resume else None
+        if ckpt is not None:
+            # A resumed fine-tuning run trains what it trained before (its first stage named the model).
+            run = ckpt.get("config") or {}
+            config = dataclasses.replace(config, init_from=run.get("init_from"), fine_tune=run.get("fine_tune", "all"))
+        frozen = _frozen_parts(model, config)
+        optimizer = (torch.optim.RMSprop if config.optimizer == "rmsprop" else torch.optim.Adam)(
+            [p for p in model.parameters() if p.requires_grad], lr=config.lr)
+        if ckpt is not None:
             model.load_state_dict(ckpt["model"])
             optimizer.load_state_dict(ckpt["optimizer"])
             for group in optimizer.param_groups:  # the resumed run's lr wins: a schedule by stages
@@ -542,6 +575,8 @@ def train_model(
         try:
             while epoch < config.epochs and (config.max_steps is None or step < config.max_steps):
                 train_model_obj.train()
+                for part in frozen:
+                    part.eval()  # frozen batch norm keeps its statistics, frozen dropout is off
                 batches = _batches(train_idx, config.batch_size, rng)
                 skip = step - epoch * steps_per_epoch  # resuming mid-epoch
                 for b_i, idx in enumerate(batches):
