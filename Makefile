@@ -16,7 +16,7 @@ DATA ?= data
 MODEL ?= models/msx-fast-sim
 TRAIN_SIZE ?= 256
 
-.PHONY: help venv test test-all demo clean bench data masks model model-wide eval eval-shift servo-eval servo-rec model-servo
+.PHONY: help venv test test-all demo clean bench data masks model endnet model-wide eval eval-shift servo-eval servo-rec model-servo
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -61,6 +61,12 @@ $(MODEL)/model.yaml: $(DATA)/sim-train-$(TRAIN_SIZE).h5
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 1e-3 --max-steps $(MODEL_STEPS_1)
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 1e-3 --max-steps $(MODEL_STEPS_2) --resume --amp --mask-bce-weight 1
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 3e-4 --max-steps $(MODEL_STEPS_3) --resume --amp --mask-bce-weight 1
+
+# The tip/tail network shipped in the package (magsuture.localize.polarity): patches at the labelled ends
+# of the training videos only (never an eval or held-out clip), 3,000 Adam steps, seeds fixed.
+ENDNET := lib/magsuture/data/endnet.npz
+endnet: $(DATA)/sim-train/manifest.yaml ## Train the tip/tail network shipped in the package (~6 min on one core)
+	$(BIN)/python scripts/train_endnet.py $(ENDNET) $(DATA)/sim-train/*.labels.h5 --steps 3000 --seed 0
 
 # An experiment, not the shipped model (README, Results): the shipped model fine-tuned on
 # sim-train plus 800 one-second scenes (datasets/sim-train-wide.yaml), its held-out videos kept

@@ -52,7 +52,7 @@ class CorrectedPose:
     basis : str
         A :class:`CenterBasis` value.
     flipped : bool
-        Whether the bits reversed the line's first direction (``end_a -> end_b``).
+        Whether the heading reversed the line's first direction (``end_a -> end_b``).
     unconfirmed_end : str
         ``"tip"`` or ``"tail"`` when both ends were called visible but the frame did
         not confirm this one, so the centre was placed from the other; else ``""``.
@@ -98,8 +98,9 @@ def correct_pose(
     visibility_threshold: float = 0.5,
     doubtful: tuple[bool, bool] = (False, False),
     max_shortfall_mm: float = 8.0,
+    tip_index: int | None = None,
 ) -> CorrectedPose:
-    """Resolve the heading with ``angle_up``/``angle_left`` and place the centre with the visibility bits.
+    """Resolve the heading (the image's call of the tip, else ``angle_up``/``angle_left``) and place the centre with the visibility bits.
 
     Parameters
     ----------
@@ -120,6 +121,10 @@ def correct_pose(
         Only when the seen needle is at most this much shorter than its length:
         a needle seen much shorter is likely cut at both ends, and the midpoint
         is then the safer guess.
+    tip_index : int, optional
+        Which of ``end_a`` (0) and ``end_b`` (1) the frame shows as the tip
+        (:func:`magsuture.localize.polarity.call_tip`); it decides the heading
+        instead of ``angle_up``/``angle_left``.
 
     Returns
     -------
@@ -128,8 +133,12 @@ def correct_pose(
     a = np.asarray(end_a_mm, dtype=float)
     b = np.asarray(end_b_mm, dtype=float)
     up, left, tip_vis, tail_vis = (float(x) for x in np.asarray(bits, dtype=float).reshape(4))
-    theta = float(heading_consistent_with_bits(heading_from_points_mm(a, b), up, left))
-    flipped = bits_reverse(a, b, up, left)
+    if tip_index is None:
+        theta = float(heading_consistent_with_bits(heading_from_points_mm(a, b), up, left))
+        flipped = bits_reverse(a, b, up, left)
+    else:
+        flipped = int(tip_index) == 0
+        theta = float(heading_from_points_mm(b, a) if flipped else heading_from_points_mm(a, b))
     seen_tail, seen_tip = (b, a) if flipped else (a, b)
     doubt_tail, doubt_tip = (doubtful[1], doubtful[0]) if flipped else (doubtful[0], doubtful[1])
     h = np.array([np.cos(theta), np.sin(theta)])

@@ -33,6 +33,7 @@ from magsuture.frames import DishCalibration
 from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.overlay import debug_images, draw_overlay
 from magsuture.localize.pipeline import Localizer
+from magsuture.localize.polarity import endnet_fingerprint
 from magsuture.localize.result import STAGE_NAMES, Status, status_names
 from magsuture.localize.tracking import TRACKER_STATE_SIZE
 from magsuture.video import VideoFileSource, VideoWriter, prefetch
@@ -43,7 +44,7 @@ CHECKPOINT_FRAMES = 300
 """Frames between two saved localizer states: at most this many rows are recomputed after a kill."""
 
 RESUME_KEYS = ("video_fingerprint", "n_frames_video", "frame_width", "frame_height", "dish_center_px", "dish_radius_px",
-               "dish_diameter_mm", "model_fingerprint", "frames_start", "batch")
+               "dish_diameter_mm", "model_fingerprint", "endnet_fingerprint", "frames_start", "batch")
 """Root attributes that must agree for ``--resume`` (besides every key of ``config``)."""
 
 log = logging.getLogger(__name__)
@@ -97,7 +98,8 @@ def run_attrs(video: os.PathLike | str, info, dish: DishCalibration, config: Loc
         "video": str(video), "video_bytes": path.stat().st_size, "video_fingerprint": video_fingerprint(path),
         "n_frames_video": info.n_frames, "fps": info.fps, "frame_width": info.width, "frame_height": info.height,
         "dish_center_px": list(dish.center_px), "dish_radius_px": dish.radius_px, "dish_diameter_mm": dish.diameter_mm,
-        "model": model_name, "model_fingerprint": model_fingerprint, "frames_start": int(start),
+        "model": model_name, "model_fingerprint": model_fingerprint, "endnet_fingerprint": endnet_fingerprint(),
+        "frames_start": int(start),
         "config": json.dumps(config.to_mapping(), default=str),
     }
 

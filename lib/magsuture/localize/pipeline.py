@@ -29,6 +29,7 @@ from magsuture.localize.bar_search import search_bar
 from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.correction import CenterBasis, bits_reverse, correct_pose
+from magsuture.localize.polarity import EndCall, call_tip, tip_index
 from magsuture.localize.debias import BiasMap
 from magsuture.localize.end_check import doubtful_ends
 from magsuture.localize.end_trace import cut_thread_tail, extend_tip, trace_ends
@@ -186,6 +187,18 @@ def _refit_along(line: LineFit, points: np.ndarray, expected_axis: tuple[np.ndar
     )
 
 
+def _call_tip(frame_bgr: np.ndarray | None, ends_px: np.ndarray, geometry: NetGeometry, bits: np.ndarray,
+              config: LocalizerConfig) -> EndCall | None:
+    """The frame's call of the tip between the two found ends, where both are called visible.
+
+    An end hidden under tissue is a tissue edge, not the needle's end, and its shape says
+    nothing about the needle's: there the direction bits decide as before.
+    """
+    if frame_bgr is None or min(float(bits[2]), float(bits[3])) <= config.visibility_threshold:
+        return None
+    return call_tip(frame_bgr, ends_px, geometry.dish.px_per_mm)
+
+
 def analyse_mask(
     mask_prob: np.ndarray,
     bits: np.ndarray,
@@ -333,6 +346,7 @@ def analyse_mask(
             max_mismatch=config.end_trace_max_mismatch,
             max_gap_mm=config.end_trace_max_gap_mm,
         )
+        image_call = _call_tip(frame_bgr, ends_px, geometry, b, config)
         # The tip's bevel narrows out of the profile the walk follows: go on along its axis at
         # the tip, the end away from the expected tail where there is an expectation, else the
         # end the direction bits call the tip (correct_pose decides the same way below). The bits
@@ -341,10 +355,14 @@ def analyse_mask(
         if expected_tail is not None:
             to_tail = np.linalg.norm(ends_px - geometry.net_to_frame(np.asarray(expected_tail, dtype=float)[None])[0], axis=1)
             tip_i = int(np.argmax(to_tail))
+        elif image_call is not None:
+            tip_i = tip_index(image_call, geometry.dish.px_to_mm(ends_px), b)
         else:
             tip_i = 0 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 1
         ends_px = extend_tip(frame_bgr, ends_px, tip_i, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm)
         ends_net = np.asarray(geometry.frame_to_net(ends_px), dtype=float)
+    if not (config.end_trace and frame_bgr is not None):
+        image_call = _call_tip(frame_bgr, ends_px, geometry, b, config)
     ends_mm = geometry.dish.px_to_mm(ends_px)
     doubtful = (False, False)
     if config.end_check and frame_bgr is not None:
@@ -364,6 +382,7 @@ def analyse_mask(
         visibility_threshold=config.visibility_threshold,
         doubtful=doubtful,
         max_shortfall_mm=config.end_check_max_shortfall_mm,
+        tip_index=tip_index(image_call, ends_mm, b),
     )
     if corr.flipped:
         ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
