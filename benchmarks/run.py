@@ -774,7 +774,39 @@ def section_postprocess(ctx: Context) -> dict:
             except Exception as exc:
                 res["ransac_sklearn"] = f"{type(exc).__name__}: {exc}"
         out[str(target)] = res
+    out["endnet"] = _endnet_rows(ctx, rng)
     return out
+
+
+def _endnet_rows(ctx: Context, rng: np.random.Generator) -> dict:
+    """The tip/tail call on a frame: two end patches and EndNet in numpy, against the same net in torch."""
+    import torch
+
+    from magsuture.localize.polarity import PATCH_COLS, call_tip, end_patch, endnet_logits, load_endnet
+    from magsuture.nn.endnet import EndNet
+
+    weights = load_endnet()
+    if weights is None:
+        return {"skipped": "no shipped EndNet weights"}
+    frame = rng.integers(0, 255, (FRAME_SIZE[1], FRAME_SIZE[0], 3), dtype=np.uint8)
+    ends = np.array([[500.0, 500.0], [760.0, 600.0]])
+    ppm = 11.8
+    numpy_call = measure(lambda: call_tip(frame, ends, ppm, net=weights), ctx.plan)
+    net = EndNet(PATCH_COLS).eval()
+    net.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
+    patches = torch.from_numpy(np.stack([end_patch(frame, ends[0], ends[0] - ends[1], ppm), end_patch(frame, ends[1], ends[1] - ends[0], ppm)]))
+
+    def torch_forward():
+        with torch.inference_mode():
+            return net(patches)
+
+    torch_net = measure(torch_forward, ctx.plan)
+    x = patches.numpy()
+    numpy_net = measure(lambda: endnet_logits(weights, x), ctx.plan)
+    ctx.report.row("Post-processing (512 px mask)", "tip/tail call (2 end patches + EndNet in numpy)", f"{fmt_ms(numpy_call.p50_ms)} ms",
+                   f"p95 {fmt_ms(numpy_call.p95_ms)} ms; the net alone: numpy {fmt_ms(numpy_net.p50_ms)} ms, "
+                   f"torch eager ({torch.get_num_threads()} threads) {fmt_ms(torch_net.p50_ms)} ms")
+    return {"numpy_call": asdict(numpy_call), "numpy_forward": asdict(numpy_net), "torch_forward": asdict(torch_net)}
 
 
 # ---------------------------------------------------------------------------- 5. memory

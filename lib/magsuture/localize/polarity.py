@@ -129,8 +129,8 @@ def load_endnet(path: str | None = None) -> dict[str, np.ndarray] | None:
 
     The weights are an ``.npz`` of :class:`~magsuture.nn.endnet.EndNet`'s ``state_dict``;
     :func:`endnet_logits` runs them in numpy, so that localizing with the ONNX runtime
-    never imports torch for two 32 x 64 patches (3 s of import, and torch's thread pool
-    fighting the main network's for a millisecond of work).
+    never imports torch for two 32 x 64 patches (3 s of import; and on busy cores torch's
+    thread pool took 7 ms for what numpy does in 1-4: BENCHMARKS.md).
     """
     p = Path(path) if path is not None else ENDNET_PATH
     if not p.is_file():
