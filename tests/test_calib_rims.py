@@ -16,6 +16,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -94,3 +95,35 @@ def test_a_faint_ring_is_refused_saying_what_was_seen():
     msg = str(e.value)
     print(f"\n  {msg}")
     assert ("no circular" in msg) or ("of its rays" in msg and "radius" in msg)
+
+
+def _dish_on_a_shaded_bench(ring_mm: float):
+    """A saturated red dish (a dark meniscus, a greyish wall) on a grey bench with a faint concentric step ``ring_mm`` out.
+
+    The bench's step (a lamp's ring of light, the edge of a mat) is a tenth of the rim's: weak, but strong
+    beside the rest of the bench.
+    """
+    h, w, k = 1024, 1280, 11.3  # px per mm
+    cu, cv, radius = 641.3, 517.8, 42.5 * k
+    v, u = np.mgrid[:h, :w].astype(float)
+    d = np.hypot(u - cu, v - cv)
+    img = np.empty((h, w, 3))
+    img[:] = (78, 72, 66)
+    img[d > radius + ring_mm * k] -= 6.0
+    img[(d > radius) & (d < radius + 0.9 * k)] = (66, 64, 60)  # the wall
+    fluid = d <= radius
+    shade = np.clip((d - (radius - 2.0 * k)) / (2.0 * k), 0, 1)[..., None]  # a dark meniscus over 2 mm
+    red = np.array([36.0, 44.0, 112.0])
+    img[fluid] = (red * (1 - 0.35 * shade))[fluid]
+    img = cv2.GaussianBlur(img, (0, 0), 1.2) + np.random.default_rng(0).normal(0, 1.5, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), (cu, cv), radius, k
+
+
+@pytest.mark.parametrize("ring_mm", [4.0, 5.0])
+def test_the_rim_is_not_looked_for_on_the_bench_beyond_the_wall(ring_mm):
+    # The dish ends at most a wall's width beyond its strongest concentric edge; a faint step on the bench
+    # further out once counted as the dish's end and pulled the rim outward (a held-out clip: 30 px).
+    img, centre, radius, k = _dish_on_a_shaded_bench(ring_mm)
+    det = detect_dish(img, rng=np.random.default_rng(0))
+    assert np.hypot(*np.subtract(det.dish.center_px, centre)) <= 0.1 * k
+    assert abs(det.dish.radius_px - radius) <= 0.15 * k

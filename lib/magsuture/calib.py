@@ -194,7 +194,8 @@ def _px_per_mm(radius: float, cfg: DishDetectConfig) -> float:
     return radius / (0.5 * cfg.diameter_mm)
 
 
-def _rim_step(img: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig) -> tuple[float, np.ndarray] | None:
+def _rim_step(img: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig,
+              anchor: float | None = None) -> tuple[float, np.ndarray] | None:
     """The rim near a concentric edge at ``radius``: its radius and the colour direction of its step.
 
     The rim is the fluid's edge at the dish's inner wall. Going outward, the
@@ -212,15 +213,20 @@ def _rim_step(img: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetec
     in colour (the norm of the colour gradient), so a saturated red fluid on a
     grey bench of the same brightness has a rim too.
 
+    ``anchor`` is the radius of the dish's strongest concentric edges (the wide
+    passes): that edge is the rim or the wall's outer side, so the dish ends at
+    most a wall's width beyond it, and what lies further out is the bench (its
+    vignetting, the coils' housings), never the rim. Default ``radius``.
+
     Returns
     -------
     (radius, direction) or None
         ``direction``, a unit colour vector (C,), points from the fluid's colour
         to the wall's; None when too few rays lie inside the image.
     """
-    k = _px_per_mm(radius, cfg)
-    reach = (WALL_MAX_MM + MENISCUS_MAX_MM) * k
-    radii = np.arange(radius - reach, radius + reach, 0.5)
+    anchor = float(radius if anchor is None else anchor)
+    k = _px_per_mm(anchor, cfg)
+    radii = np.arange(anchor - (WALL_MAX_MM + MENISCUS_MAX_MM) * k, anchor + WALL_MAX_MM * k, 0.5)
     profiles, inside = _radial_profiles(img, center, radii, cfg.n_rays)
     ok = inside.all(axis=1)
     if ok.sum() < 0.2 * cfg.n_rays:
@@ -503,8 +509,9 @@ def detect_dish(image_bgr: np.ndarray, config: DishDetectConfig = DishDetectConf
             # Edges are measured along the rim step's own colour direction, and only
             # those of its sign count: the wall's other edge, or a meniscus rising the
             # other way, is not the rim.
+            anchor = radius
             for _ in range(2):
-                rim = _rim_step(raw, center, radius, config)
+                rim = _rim_step(raw, center, radius, config, anchor)
                 if rim is None:
                     break
                 radius, direction = rim
