@@ -36,7 +36,7 @@ from magsuture.localize.end_trace import cut_thread_tail, extend_tip, trace_ends
 from magsuture.localize.expectation import Expectation, expectation_region, expected_segment_net, near_segment
 from magsuture.localize.needle_points import NeedlePoints, extreme_points_along, grow_needle_points
 from magsuture.localize.preprocess import NetGeometry, Preprocessor
-from magsuture.localize.ransac import LineFit, fit_line_ransac
+from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
 from magsuture.localize.result import STAGE_NAMES, LocalizationResult, PoseEstimate, Status, TrackStatus
 from magsuture.localize.tracking import Tracker
 
@@ -321,8 +321,16 @@ def analyse_mask(
         return fail(status, f"RANSAC: {line.reason}", clusters=clusters, line=line, n_points=line.n_inliers)
 
     inlier_clusters = [clusters.points[(clusters.labels == k) & line.inliers] for k in range(clusters.n_clusters)]
+    # A look-alike crossing the needle's line leaves a few inliers that could stretch the needle:
+    # the paper's N_min rule for clusters, applied once more before Algorithm 1. Offline it changes
+    # few frames; in the servo loop (a window around the expected needle) it kept a D run on its path.
+    big = [c if len(c) >= n_min else c[:0] for c in inlier_clusters]
+    if any(len(c) for c in big):
+        inlier_clusters = big
     needle = grow_needle_points(inlier_clusters, needle_length_px=length_px, length_factor=config.length_factor)
-    end_lo, end_hi = extreme_points_along(needle.points, line.point, line.direction)
+    # The line refitted by least squares on the needle's own points (RANSAC's fits every cluster's inliers).
+    point, direction = fit_line_lsq(needle.points) if len(needle.points) >= 2 else (line.point, line.direction)
+    end_lo, end_hi = extreme_points_along(needle.points, point, direction)
     t5 = clock()
     timings["needle_points"] = (t5 - t4) * 1e3
 
