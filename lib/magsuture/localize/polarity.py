@@ -6,7 +6,9 @@ of whole clips (README, "On a look it was never trained on"). The two ends' shap
 change with the look: the tip narrows to a point over its bevel, the tail is cut square and
 the thread leaves it. Here each visible end is resampled in the needle's own frame (the end
 at a fixed column, the needle along -x, 0.1 mm per sample), normalised by its own contrast,
-and scored by :class:`magsuture.nn.endnet.EndNet`; the end that scores higher is the tip.
+and scored by :class:`magsuture.nn.endnet.EndNet` (log-odds of being the tip); these and the
+bits' own log-odds add (:func:`tip_index`), so sure bits keep the frames the ends' shape
+cannot tell, and a clear bevel overrules unsure or wrong bits.
 
 The shipped weights (``magsuture/data/endnet.npz``) are trained by ``make endnet`` on the
 training look only (datasets/sim-train.yaml), never on an evaluation or held-out clip.
