@@ -181,3 +181,30 @@ def test_the_numpy_forward_pass_is_endnets():
         want = net(x).numpy()
     got = endnet_logits(weights, x.numpy())
     assert np.allclose(got, want, atol=1e-4 * (1 + np.abs(want).max()))
+
+
+@pytest.mark.skipif(not ENDNET_PATH.is_file(), reason="no shipped EndNet weights")
+@pytest.mark.parametrize("theta_deg", [8.0, 135.0, -60.0])
+def test_the_pipeline_takes_the_tip_the_frame_shows_over_unsure_wrong_bits(theta_deg, monkeypatch):
+    import magsuture.localize.pipeline as pipeline
+    from magsuture.frames import angle_difference, needle_endpoints
+    from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
+
+    scene = sample_scene("A", np.random.default_rng(515151))
+    theta, center = math.radians(theta_deg), np.array([3.0, -2.0])
+    frame = SceneRenderer(scene, np.random.default_rng(3)).render(center, theta).frame_bgr
+    geo = NetGeometry.around(scene.dish, 256)
+    tip, tail = needle_endpoints(center, theta)
+    a, b = geo.mm_to_net(tail), geo.mm_to_net(tip)
+    u = (b - a) / np.linalg.norm(b - a)
+    n = np.array([-u[1], u[0]]) * geo.length_mm_to_net_px(NEEDLE_DIAMETER_MM) / 2
+    mask = np.zeros((256, 256), np.float32)
+    cv2.fillPoly(mask, [np.round(np.array([a + n, b + n, b - n, a - n]) * 256).astype(np.int32)], 1.0, shift=8)
+    up, left = direction_bits(theta + math.pi)  # the bits lean to the wrong end, unsurely
+    bits = np.array([0.4 + 0.2 * up, 0.4 + 0.2 * left, 1.0, 1.0])
+    cfg = LocalizerConfig(input_size=256)
+    est = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(0), frame_bgr=frame).estimate
+    assert est.detected and abs(angle_difference(est.theta, theta)) < math.radians(5)
+    monkeypatch.setattr(pipeline, "call_tip", lambda *a, **k: None)  # no image evidence: the bits' rule
+    blind = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(0), frame_bgr=frame).estimate
+    assert abs(angle_difference(blind.theta, theta + math.pi)) < math.radians(5)
