@@ -8,13 +8,12 @@ recordings belong here (datasets/sim-train.yaml): evaluation and held-out clips 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
+from magsuture.formats.common import atomic_path
 from magsuture.formats.labels import read_labels
 from magsuture.localize.polarity import labelled_end_patches
 from magsuture.nn.endnet import train_endnet
@@ -43,12 +42,9 @@ def main(argv=None) -> int:
     x, y = np.concatenate(xs), np.concatenate(ys)
     net = train_endnet(x, y, steps=args.steps, seed=args.seed,
                        progress=lambda s, l: print(f"step {s}: loss {l:.3f}", file=sys.stderr))
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(out.name + ".partial")
-    with open(partial, "wb") as f:  # arrays, read without torch (magsuture.localize.polarity.load_endnet)
+    with atomic_path(args.out) as tmp, open(tmp, "wb") as f:  # never a half-written file under the shipped name
+        # Arrays, read without torch (magsuture.localize.polarity.load_endnet).
         np.savez(f, **{k: v.detach().numpy() for k, v in net.state_dict().items()})
-    os.replace(partial, out)  # never a half-written file under the shipped name
     print(f"wrote {args.out} ({len(y)} patches: {np.mean(y == 1):.2f} tips, {np.mean(y == 0):.2f} tails, {np.mean(y == 0.5):.2f} no end)")
     return 0
 

@@ -194,9 +194,8 @@ def _px_per_mm(radius: float, cfg: DishDetectConfig) -> float:
     return radius / (0.5 * cfg.diameter_mm)
 
 
-def _rim_step(img: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig,
-              anchor: float | None = None) -> tuple[float, np.ndarray] | None:
-    """The rim near a concentric edge at ``radius``: its radius and the colour direction of its step.
+def _rim_step(img: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetectConfig) -> tuple[float, np.ndarray] | None:
+    """The rim near the dish's strongest concentric edges at ``radius``: its radius and the colour direction of its step.
 
     The rim is the fluid's edge at the dish's inner wall. Going outward, the
     angular median of the radial colour profiles (which keeps only what is
@@ -213,10 +212,10 @@ def _rim_step(img: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetec
     in colour (the norm of the colour gradient), so a saturated red fluid on a
     grey bench of the same brightness has a rim too.
 
-    ``anchor`` is the radius of the dish's strongest concentric edges (the wide
+    ``radius`` is that of the dish's strongest concentric edges (the wide
     passes): that edge is the rim or the wall's outer side, so the dish ends at
     most a wall's width beyond it, and what lies further out is the bench (its
-    vignetting, the coils' housings), never the rim. Default ``radius``.
+    vignetting, the coils' housings), never the rim.
 
     Returns
     -------
@@ -224,9 +223,8 @@ def _rim_step(img: np.ndarray, center: np.ndarray, radius: float, cfg: DishDetec
         ``direction``, a unit colour vector (C,), points from the fluid's colour
         to the wall's; None when too few rays lie inside the image.
     """
-    anchor = float(radius if anchor is None else anchor)
-    k = _px_per_mm(anchor, cfg)
-    radii = np.arange(anchor - (WALL_MAX_MM + MENISCUS_MAX_MM) * k, anchor + WALL_MAX_MM * k, 0.5)
+    k = _px_per_mm(radius, cfg)
+    radii = np.arange(radius - (WALL_MAX_MM + MENISCUS_MAX_MM) * k, radius + WALL_MAX_MM * k, 0.5)
     profiles, inside = _radial_profiles(img, center, radii, cfg.n_rays)
     ok = inside.all(axis=1)
     if ok.sum() < 0.2 * cfg.n_rays:
@@ -511,7 +509,7 @@ def detect_dish(image_bgr: np.ndarray, config: DishDetectConfig = DishDetectConf
             # other way, is not the rim.
             anchor = radius
             for _ in range(2):
-                rim = _rim_step(raw, center, radius, config, anchor)
+                rim = _rim_step(raw, center, anchor, config)
                 if rim is None:
                     break
                 radius, direction = rim

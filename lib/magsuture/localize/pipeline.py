@@ -369,7 +369,7 @@ def analyse_mask(
             tip_i = 0 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 1
         ends_px = extend_tip(frame_bgr, ends_px, tip_i, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm)
         ends_net = np.asarray(geometry.frame_to_net(ends_px), dtype=float)
-    if not (config.end_trace and frame_bgr is not None):
+    else:
         image_call = _call_tip(frame_bgr, ends_px, geometry, b, config)
     ends_mm = geometry.dish.px_to_mm(ends_px)
     doubtful = (False, False)

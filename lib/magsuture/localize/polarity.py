@@ -239,7 +239,7 @@ def labelled_end_patches(frames, labels, rng: np.random.Generator, *, copies: in
     target : numpy.ndarray, float32, shape (N,)
         1 at a tip, 0 at a tail, 0.5 where the patch shows no end.
     """
-    k = float(labels.dish.radius_px) / (0.5 * float(labels.dish.diameter_mm))
+    k = float(labels.dish.px_per_mm)
     patches, targets = [], []
     for i, frame in frames:
         if not labels.present[i]:
@@ -248,11 +248,10 @@ def labelled_end_patches(frames, labels, rng: np.random.Generator, *, copies: in
         for end, other, visible, tip_end in ((tip, tail, labels.tip_visible[i], True), (tail, tip, labels.tail_visible[i], False)):
             if not visible:
                 continue
+            axis = (end - other) / max(float(np.hypot(*(end - other))), 1e-12)
             for copy in range(copies + 1):
                 a = np.deg2rad(rng.uniform(-angle_jitter_deg, angle_jitter_deg))
-                out = end - other
-                out = out / max(float(np.hypot(*out)), 1e-12)
-                out = np.array([np.cos(a) * out[0] - np.sin(a) * out[1], np.sin(a) * out[0] + np.cos(a) * out[1]])
+                out = np.array([np.cos(a) * axis[0] - np.sin(a) * axis[1], np.sin(a) * axis[0] + np.cos(a) * axis[1]])
                 normal = np.array([-out[1], out[0]])
                 if copy < copies:
                     along, target = rng.uniform(-along_jitter_mm, along_jitter_mm), float(tip_end)
