@@ -446,3 +446,23 @@ def test_the_overlay_shows_how_a_detected_pose_was_found():
     plain = drawn(est)
     noted = drawn(_replace(est, reason="centre placed from the tip: the frame does not confirm the tail's end"))
     assert np.count_nonzero(noted) > np.count_nonzero(plain) + 500
+
+
+def test_the_overlay_names_the_end_endnet_takes_for_the_tip():
+    from types import SimpleNamespace
+
+    from magsuture.localize import LocalizationResult
+    from magsuture.localize.overlay import _end_call_line, draw_overlay
+    from magsuture.localize.polarity import EndCall
+
+    agree, disagree = SimpleNamespace(end_call=EndCall(np.array([-3.0, 2.0]))), SimpleNamespace(end_call=EndCall(np.array([1.0, 0.0])))
+    assert "red end" in _end_call_line(agree) and "p 0.99" in _end_call_line(agree)
+    assert "blue end" in _end_call_line(disagree) and "p 0.73" in _end_call_line(disagree)
+    assert _end_call_line(SimpleNamespace(end_call=None)) == "" and _end_call_line(None) == ""
+    est = PoseEstimate.from_mm(DISH, np.array([-5.0, 3.0]), 0.4, needle_length_mm=NEEDLE_LENGTH_MM, bits=bits_for(0.4))
+    frame = np.zeros((1024, 1280, 3), np.uint8)
+    res = LocalizationResult(frame_index=7, time_s=0.2, raw=est, filtered=est, track_status=TrackStatus.OFF,
+                             flip_corrected=False, timings_ms={})
+    analysis = SimpleNamespace(end_call=agree.end_call, debiased=np.zeros((256, 256), bool))
+    assert np.count_nonzero(draw_overlay(frame, res, GEO, analysis)[40:72, :900]) > 500
+    assert np.count_nonzero(draw_overlay(frame, res, GEO)[40:72, :900]) == 0

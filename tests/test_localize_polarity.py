@@ -203,8 +203,11 @@ def test_the_pipeline_takes_the_tip_the_frame_shows_over_unsure_wrong_bits(theta
     up, left = direction_bits(theta + math.pi)  # the bits lean to the wrong end, unsurely
     bits = np.array([0.4 + 0.2 * up, 0.4 + 0.2 * left, 1.0, 1.0])
     cfg = LocalizerConfig(input_size=256)
-    est = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(0), frame_bgr=frame).estimate
+    found = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(0), frame_bgr=frame)
+    est = found.estimate
     assert est.detected and abs(angle_difference(est.theta, theta)) < math.radians(5)
+    # The call is kept in the order of the pose's ends [tail side, tip side] (the overlay shows it).
+    assert found.end_call is not None and found.end_call.logits[1] > found.end_call.logits[0]
     monkeypatch.setattr(pipeline, "call_tip", lambda *a, **k: None)  # no image evidence: the bits' rule
     blind = analyse_mask(mask, bits, geo, cfg, rng=np.random.default_rng(0), frame_bgr=frame).estimate
     assert abs(angle_difference(blind.theta, theta + math.pi)) < math.radians(5)

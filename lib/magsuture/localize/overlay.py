@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -30,9 +32,20 @@ def _pt(p: np.ndarray) -> tuple[int, int]:
     return int(round(p[0] * 16)), int(round(p[1] * 16))
 
 
+def _end_call_line(analysis) -> str:
+    """What EndNet made of the two ends ("" when it was not asked): the end it takes for the tip, and how sure."""
+    call = getattr(analysis, "end_call", None)
+    if call is None:
+        return ""
+    z = float(call.logits[1] - call.logits[0])  # ends in the order [tail side, tip side]
+    p = 1.0 / (1.0 + math.exp(-min(max(z, -50.0), 50.0)))
+    where = "red" if z > 0 else "blue"
+    return f"EndNet: the {where} end looks like the tip (p {max(p, 1.0 - p):.2f})"
+
+
 def draw_overlay(frame_bgr: np.ndarray, result: LocalizationResult, geometry: NetGeometry, analysis=None) -> np.ndarray:
     """The frame with the mask outline, the fitted needle, tip (red) and tail (blue), the filtered
-    pose (magenta) and the status line.
+    pose (magenta), the status line and, where EndNet was asked, which end it takes for the tip.
 
     Parameters
     ----------
@@ -62,6 +75,8 @@ def draw_overlay(frame_bgr: np.ndarray, result: LocalizationResult, geometry: Ne
     if raw.detected and raw.reason:
         # How the pose was found ("centre placed from the tip", "found in the input turned by 90 deg").
         lines.append(raw.reason if len(raw.reason) <= 100 else raw.reason[:97] + "...")
+    if raw.detected and _end_call_line(analysis):
+        lines.append(_end_call_line(analysis))
     for row, line in enumerate(lines):
         scale = 0.8 if row == 0 else 0.6
         for color, thick in (((0, 0, 0), 4), ((255, 255, 255), 1)):

@@ -84,6 +84,9 @@ class MaskAnalysis:
         Visible ends ``[tail side, tip side]`` in network pixels.
     n_min : int
         The cluster/inlier threshold used.
+    end_call : EndCall or None
+        What the two visible ends look like to EndNet, in the order of ``ends_net``; None
+        where it was not asked (an end hidden, or no frame).
     """
 
     estimate: PoseEstimate
@@ -95,6 +98,7 @@ class MaskAnalysis:
     used_pixels: np.ndarray | None = None
     ends_net: np.ndarray | None = None
     n_min: int = 0
+    end_call: EndCall | None = None
 
 
 def _as_mask(mask_prob: np.ndarray, size: int) -> np.ndarray:
@@ -394,6 +398,8 @@ def analyse_mask(
     )
     if corr.flipped:
         ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
+        if image_call is not None:
+            image_call = EndCall(image_call.logits[::-1].copy())
     if corr.guessed:
         status, reason = Status.BOTH_ENDS_HIDDEN_GUESS, "neither end visible: centre is the midpoint of the visible part"
     elif corr.unconfirmed_end:
@@ -433,6 +439,7 @@ def analyse_mask(
         used_pixels=used,
         ends_net=ends_net,
         n_min=n_min,
+        end_call=image_call,
     )
 
 
