@@ -312,6 +312,10 @@ def test_config_from_mapping():
         LocalizerConfig.from_mapping({"dbscan_epsilon": 2.0}, source="loc.yaml")
     with pytest.raises(ConfigError, match="loc.yaml.*mask_threshold"):
         LocalizerConfig.from_mapping({"mask_threshold": 1.5}, source="loc.yaml")
+    # A value of the wrong kind is refused with its field's name, once (PyYAML's '1e-3' is still a number).
+    with pytest.raises(ConfigError, match=r"^loc.yaml: ransac_max_trials must be an integer, got 'lots'$"):
+        LocalizerConfig.from_mapping({"ransac_max_trials": "lots"}, source="loc.yaml")
+    assert LocalizerConfig.from_mapping({"mask_threshold": "5e-1", "roi_px": None}).mask_threshold == 0.5
     with pytest.raises(ConfigError, match="flip_threshold_deg"):
         LocalizerConfig(flip_threshold_deg=10.0)
     with pytest.raises(ConfigError, match="end_check_continuation"):

@@ -153,6 +153,22 @@ def test_unknown_config_key_is_refused():
         TrainConfig.from_dict({"epochz": 3})
 
 
+def test_config_values_are_checked_against_their_fields():
+    import yaml
+
+    # PyYAML reads 1e-3 as a string: a number written so is still a number.
+    cfg = TrainConfig.from_dict(yaml.safe_load("lr: 1e-3\nmax_steps: 200.0\nthreads: null\naugment: {hue_shift_deg: '5'}"))
+    assert cfg.lr == 1e-3 and cfg.max_steps == 200 and isinstance(cfg.max_steps, int) and cfg.threads is None
+    assert cfg.augment.hue_shift_deg == 5.0
+    for bad, field in [({"max_steps": "abc"}, "max_steps must be an integer"), ({"threads": "many"}, "threads must be an integer"),
+                       ({"max_steps": 2.5}, "max_steps must be an integer"), ({"amp": "sometimes"}, "amp must be true or false"),
+                       ({"epochs": True}, "epochs must be an integer"), ({"optimizer": 3}, "optimizer must be a string"),
+                       ({"loss": {"dice_weight": "heavy"}}, r"\(loss\): dice_weight must be a number"),
+                       ({"augment": {"rotate_probability": []}}, r"\(augment\): rotate_probability must be a number")]:
+        with pytest.raises(ConfigError, match=field):
+            TrainConfig.from_dict(bad, source="run.yaml")
+
+
 @pytest.mark.slow
 def test_distributed_data_parallel_under_torchrun(tmp_path):
     """Two CPU processes (gloo) train one model with DDP and rank 0 writes it."""

@@ -20,7 +20,7 @@ import numpy as np
 import yaml
 
 from magsuture import __version__
-from magsuture.errors import FormatError, InputError
+from magsuture.errors import ConfigError, FormatError, InputError
 
 __all__ = [
     "STAMP_KEYS",
@@ -189,6 +189,58 @@ def reject_unknown_keys(path: os.PathLike | str, body: Mapping[str, Any], allowe
         raise FormatError(
             f"{path}: unknown key(s) {', '.join(unknown)}{loc}; allowed: {', '.join(sorted(allowed))}"
         )
+
+
+_SCALAR_TYPES = {"int": (int, "an integer"), "float": (float, "a number"), "str": (str, "a string"), "bool": (bool, "true or false")}
+
+
+def typed_options(source: os.PathLike | str, cls, values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` for dataclass ``cls`` with each scalar field checked against its annotation.
+
+    A YAML file gives strings where a person meant numbers (PyYAML reads ``1e-3`` as a
+    string): a number written as a string is taken; anything else for a number, a flag
+    or a string field is refused with one line naming the field, so a typo fails here
+    rather than as a TypeError deep in the run. Fields of other types pass as they are.
+
+    Raises
+    ------
+    ConfigError
+        A value that is not of its field's type (``None`` only where the field allows it).
+    """
+    import dataclasses
+
+    out = dict(values)
+    for f in dataclasses.fields(cls):
+        if f.name not in out:
+            continue
+        value, annotation = out[f.name], str(f.type)
+        kind = annotation.split("|")[0].strip()
+        if kind not in _SCALAR_TYPES or (value is None and "None" in annotation):
+            continue
+        want, words = _SCALAR_TYPES[kind]
+        try:
+            out[f.name] = _as_scalar(value, want)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{source}: {f.name} must be {words}, got {value!r}") from None
+    return out
+
+
+def _as_scalar(value: Any, want: type) -> Any:
+    if want is bool or isinstance(value, bool):
+        if want is bool and isinstance(value, bool):
+            return value
+        raise TypeError(value)
+    if want is str:
+        if isinstance(value, str):
+            return value
+        raise TypeError(value)
+    if isinstance(value, str):
+        value = float(value.strip())
+    if want is int:
+        if isinstance(value, float) and not value.is_integer():
+            raise ValueError(value)
+        return int(value)
+    return float(value)
 
 
 def as_float_array(path: os.PathLike | str, name: str, value: Any, shape: tuple[int | None, ...], *, allow_nan: bool = False) -> np.ndarray:

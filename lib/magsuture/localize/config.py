@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from magsuture.errors import ConfigError
-from magsuture.formats.common import reject_unknown_keys
+from magsuture.formats.common import reject_unknown_keys, typed_options
 from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM
 from magsuture.localize.bar_search import DEFAULT_LINE_FRACTION
 from magsuture.localize.clusters import DEFAULT_EPS, DEFAULT_MIN_SAMPLES
@@ -283,7 +283,8 @@ class LocalizerConfig:
         """
         names = tuple(f.name for f in dataclasses.fields(cls))
         reject_unknown_keys(source, mapping, names)
+        values = typed_options(source, cls, mapping)
         try:
-            return cls(**dict(mapping))
+            return cls(**values)
         except (TypeError, ValueError) as exc:  # ConfigError is a ValueError
             raise ConfigError(f"{source}: {exc}") from None

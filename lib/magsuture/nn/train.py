@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from magsuture.errors import ConfigError, FormatError, InputError
-from magsuture.formats.common import atomic_path, read_yaml, reject_unknown_keys, write_yaml
+from magsuture.formats.common import atomic_path, read_yaml, reject_unknown_keys, typed_options, write_yaml
 from magsuture.formats.dataset import DatasetReader
 from magsuture.nn.augment import AugmentConfig, augment_sample, normalize_array
 from magsuture.nn.io import load_model, resolve_device, save_model
@@ -162,13 +162,13 @@ class TrainConfig:
         unknown = sorted(set(values) - allowed)
         if unknown:
             raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
-        values = dict(values)
+        values = typed_options(source, cls, values)
         try:
             if "augment" in values and isinstance(values["augment"], Mapping):
                 aug = {k: tuple(v) if isinstance(v, list) else v for k, v in values["augment"].items()}
-                values["augment"] = AugmentConfig(**aug)
+                values["augment"] = AugmentConfig(**typed_options(f"{source} (augment)", AugmentConfig, aug))
             if "loss" in values and isinstance(values["loss"], Mapping):
-                values["loss"] = LossConfig(**values["loss"])
+                values["loss"] = LossConfig(**typed_options(f"{source} (loss)", LossConfig, values["loss"]))
             return cls(**values)
         except TypeError as exc:
             raise ConfigError(f"{source}: {exc}") from None
