@@ -111,6 +111,22 @@ def test_make_runner_uses_a_matching_shipped_onnx(tiny_dir, tmp_path):
     assert not (tmp_path / "unused").exists()
 
 
+def test_a_cached_export_never_stands_in_for_replaced_weights(tiny_dir, tmp_path):
+    import shutil
+
+    from magsuture.errors import FormatError
+
+    directory = tmp_path / "model"
+    shutil.copytree(tiny_dir, directory)
+    cache = tmp_path / "cache"
+    make_runner(directory, backend="onnx", device="cpu", cache_dir=cache)
+    weights = read_model_card(directory).weights_file
+    weights.write_bytes(weights.read_bytes()[:-1] + b"x")  # other weights, the card unchanged
+    for backend in ("onnx", "torch"):
+        with pytest.raises(FormatError, match="does not match"):
+            make_runner(directory, backend=backend, device="cpu", cache_dir=cache)
+
+
 def test_runner_refusals(tiny_dir, tmp_path):
     runner = make_runner(tiny_dir, backend="onnx", device="cpu", cache_dir=tmp_path)
     with pytest.raises(InputError, match="exported for 64x64"):

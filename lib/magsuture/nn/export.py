@@ -29,7 +29,7 @@ from torch import nn
 
 from magsuture.errors import FormatError, InputError
 from magsuture.formats.common import atomic_path
-from magsuture.nn.io import load_model, read_model_card, resolve_device
+from magsuture.nn.io import check_weights, load_model, read_model_card, resolve_device
 from magsuture.nn.model import OUTPUT_STRIDE, nearest_valid_size
 
 __all__ = [
@@ -300,6 +300,9 @@ def default_cache_dir() -> Path:
 def _onnx_for(model_dir: Path, *, cache_dir: Path | None, input_size: tuple[int, int] | None = None) -> Path:
     """An ONNX export of the model directory's weights at an input size (default the card's): shipped, cached, or made now."""
     card = read_model_card(model_dir)
+    # The exports are found by the card's digest: the weights must still have it, or a cached
+    # export of the old weights would run in place of new ones copied over them.
+    check_weights(card)
     h, w = card.input_size if input_size is None else (int(input_size[0]), int(input_size[1]))
     want = {"msx_weights_sha256": card.weights_sha256, "msx_input_size": f"{h}x{w}"}
     shipped = model_dir / "model.onnx"

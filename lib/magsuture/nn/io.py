@@ -50,6 +50,7 @@ __all__ = [
     "ModelCard",
     "save_model",
     "read_model_card",
+    "check_weights",
     "load_model",
     "import_smp_checkpoint",
     "resolve_device",
@@ -317,6 +318,28 @@ def resolve_device(device: str | torch.device) -> torch.device:
     return dev
 
 
+def check_weights(card: ModelCard) -> Path:
+    """The card's weights file, once its SHA-256 is the one the card records.
+
+    Raises
+    ------
+    InputError
+        The file is missing.
+    FormatError
+        Its digest differs (corrupt, or replaced without saving the model again).
+    """
+    path = card.weights_file
+    if not path.is_file():
+        raise InputError(f"{path}: no such file; the model directory's weights are missing")
+    digest = sha256_file(path)
+    if digest != card.weights_sha256:
+        raise FormatError(
+            f"{path}: SHA-256 {digest[:12]}... does not match {card.weights_sha256[:12]}... recorded in "
+            f"{MODEL_FILE}; the weights are corrupt or were replaced (save the model again)"
+        )
+    return path
+
+
 def load_model(directory: os.PathLike | str, device: str | torch.device = "cpu") -> NeedleNet:
     """Rebuild a model from its directory, in eval mode, on ``device``.
 
@@ -338,15 +361,7 @@ def load_model(directory: os.PathLike | str, device: str | torch.device = "cpu")
     """
     card = read_model_card(directory)
     dev = resolve_device(device)
-    path = card.weights_file
-    if not path.is_file():
-        raise InputError(f"{path}: no such file; the model directory's weights are missing")
-    digest = sha256_file(path)
-    if digest != card.weights_sha256:
-        raise FormatError(
-            f"{path}: SHA-256 {digest[:12]}... does not match {card.weights_sha256[:12]}... recorded in "
-            f"{MODEL_FILE}; the weights are corrupt or were replaced (save the model again)"
-        )
+    path = check_weights(card)
     state = load_tensor_file(path, what="model weights")
     model = NeedleNet(card.config)
     check_against(model.state_dict(), state, path, what=f"network described by {card.path / MODEL_FILE}")
