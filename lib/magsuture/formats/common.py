@@ -9,6 +9,7 @@ message naming what was found and what is supported.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import sys
 import tempfile
@@ -207,13 +208,12 @@ def typed_options(source: os.PathLike | str, cls, values: Mapping[str, Any]) -> 
     ConfigError
         A value that is not of its field's type (``None`` only where the field allows it).
     """
-    import dataclasses
-
     out = dict(values)
     for f in dataclasses.fields(cls):
         if f.name not in out:
             continue
-        value, annotation = out[f.name], str(f.type)
+        # A string under ``from __future__ import annotations``, else the type itself.
+        value, annotation = out[f.name], getattr(f.type, "__name__", str(f.type))
         kind = annotation.split("|")[0].strip()
         if kind not in _SCALAR_TYPES or (value is None and "None" in annotation):
             continue
@@ -226,12 +226,9 @@ def typed_options(source: os.PathLike | str, cls, values: Mapping[str, Any]) -> 
 
 
 def _as_scalar(value: Any, want: type) -> Any:
-    if want is bool or isinstance(value, bool):
-        if want is bool and isinstance(value, bool):
-            return value
-        raise TypeError(value)
-    if want is str:
-        if isinstance(value, str):
+    """``value`` as ``want``: flags and strings as they are, numbers also from strings (never from a flag)."""
+    if want in (bool, str) or isinstance(value, bool):
+        if type(value) is want:
             return value
         raise TypeError(value)
     if isinstance(value, str):

@@ -75,8 +75,9 @@ def draw_overlay(frame_bgr: np.ndarray, result: LocalizationResult, geometry: Ne
     if raw.detected and raw.reason:
         # How the pose was found ("centre placed from the tip", "found in the input turned by 90 deg").
         lines.append(raw.reason if len(raw.reason) <= 100 else raw.reason[:97] + "...")
-    if raw.detected and _end_call_line(analysis):
-        lines.append(_end_call_line(analysis))
+    call_line = _end_call_line(analysis) if raw.detected else ""
+    if call_line:
+        lines.append(call_line)
     for row, line in enumerate(lines):
         scale = 0.8 if row == 0 else 0.6
         for color, thick in (((0, 0, 0), 4), ((255, 255, 255), 1)):
