@@ -9,7 +9,7 @@ BIN := $(VENV)/bin
 MSX := $(BIN)/msx
 STAMP := $(VENV)/.installed
 OUT ?= out
-# Keep numpy's BLAS from spinning beside torch's threads (DESIGN.md, speed facts).
+# Keep numpy's BLAS from spinning beside torch's threads (docs/design.md, "Speed facts").
 export OPENBLAS_NUM_THREADS ?= 1
 
 DATA ?= data

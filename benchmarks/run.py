@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import os
 
-# Before numpy is imported: BLAS threads spinning beside torch's slow the network down (DESIGN.md).
+# Before numpy is imported: BLAS threads spinning beside torch's slow the network down (docs/design.md, "Speed facts").
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse

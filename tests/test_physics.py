@@ -1,4 +1,4 @@
-"""The dipole model: shared test vectors, first principles (energy), finite differences, DESIGN numbers."""
+"""The dipole model: shared test vectors, first principles (energy), finite differences, docs/design.md's numbers."""
 
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ def test_design_numbers_for_one_coil_at_ten_amperes():
     g_push = ph.motion_matrix(RIG, np.zeros(2), 0.0)
     assert abs(g_push[0] @ i) == pytest.approx(8.6e-3, rel=1e-3)  # m/s
     g_turn = ph.motion_matrix(RIG, np.zeros(2), np.pi / 2)
-    assert abs(np.degrees(g_turn[1] @ i)) == pytest.approx(108, rel=5e-3)  # deg/s (DESIGN rounds 107.8)
+    assert abs(np.degrees(g_turn[1] @ i)) == pytest.approx(108, rel=5e-3)  # deg/s (docs/design.md rounds 107.8)
 
 
 def test_design_numbers_for_four_coils_at_the_centre():

@@ -98,7 +98,7 @@ def test_finite_coil_converges_to_the_dipole_far_away():
 
 
 def test_finite_coils_against_the_dipole_in_the_dish():
-    """Records DESIGN's claim: a few % median, 20-60 % at the rim nearest a coil, gradient ~2x."""
+    """Records docs/design.md's claim: a few % median, 20-60 % at the rim nearest a coil, gradient ~2x."""
     plant = _plant(mismatch_scale=0.0)
     pts = _dish_grid()
     fin = plant.coil_field_per_ampere(pts)[:, 0]
@@ -185,7 +185,7 @@ def test_default_column_error_and_sample_convergence():
         f63, _ = p63.wrench(i, c, th)
         force_err.append(np.linalg.norm(f63 - f1) / np.linalg.norm(f63))
         seven_vs_many.append(np.linalg.norm(f63 - f7) / np.linalg.norm(f63))
-    assert 0.05 < np.median(force_err) < 0.2  # DESIGN: 7-22 %
+    assert 0.05 < np.median(force_err) < 0.2  # docs/design.md: 7-22 %
     assert np.median(seven_vs_many) < 5e-3
 
 

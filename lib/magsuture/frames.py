@@ -1,6 +1,6 @@
 """Coordinate frames, units and the needle's geometry: the one place that converts.
 
-Conventions (``DESIGN.md``):
+Conventions (``docs/design.md``, "Coordinate conventions"):
 
 * Image pixels ``(u, v)`` = (column, row), origin at the centre of the top-left
   pixel, ``v`` downward.

@@ -1,4 +1,4 @@
-"""The controller's dipole model of the rig (paper Sec. IV-A, typos corrected per ``DESIGN.md``).
+"""The controller's dipole model of the rig (paper Sec. IV-A, typos corrected: ``docs/design.md``).
 
 Units: SI throughout. Positions in metres, fields in tesla, currents in amperes,
 forces in newtons, torques in newton metres, ``v`` in m/s, ``w`` in rad/s.

@@ -5,7 +5,7 @@ degrees"), an approximate value ("approximately 3%") or a range ("between 53%
 and 64%"), the :class:`PaperValue` says so. Rates are fractions, not percent.
 The paper's text swaps the letters of categories B and C in its no-detection
 sentence; the values here follow the categories' definitions (B heavy blood,
-C tissue), as DESIGN.md does.
+C tissue), as docs/design.md does.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ PAPER: dict[str, dict[str, dict[str, PaperValue]]] = {
     "control": {
         # Running-suture tip tracking RMS, Sec. VI-C.
         "tip_rms_mm": {**_cats({"A": 3.0, "B": 2.6, "C": 3.7, "D": 2.9}), "all": PaperValue(2.6, "range", 3.7)},
-        # "a localization + control loop of about 50 ms on an RTX 2060" (DESIGN.md).
+        # "a localization + control loop of about 50 ms on an RTX 2060" (paper, Sec. VI; docs/design.md).
         "loop_p50_ms": {"all": PaperValue(50.0, "~")},
     },
 }

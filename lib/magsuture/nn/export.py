@@ -6,7 +6,7 @@ A runner takes a normalised batch, ``(N, 3, H, W)`` float32 numpy (from
 :data:`magsuture.frames.BIT_NAMES` order. Runners are callables with ``backend``,
 ``input_size`` and ``description`` attributes.
 
-Which backend is fastest depends on the CPU (DESIGN.md, "Speed facts"): on the reference
+Which backend is fastest depends on the CPU (docs/design.md, "Speed facts"): on the reference
 2-core machine ONNX Runtime fp32 ran the paper's network in ~103 ms per 512x512 frame against
 130-230 ms for eager torch, and bf16 autocast pays off only on CPUs with AMX. :func:`make_runner`
 picks ONNX Runtime on CPU when it imports and torch on CUDA; measure before changing that.

@@ -122,7 +122,7 @@ PRESETS: dict[str, NetConfig] = {
 * ``paper``: the paper's network, smp's ``Unet("mobilenet_v2")``: 6,634,069 parameters,
   ~27 GFLOP per 512x512 frame.
 * ``fast``: half-width encoder, 4x narrower decoder, 256x256 input (the input size is the real
-  latency lever, DESIGN.md "Speed facts"): 1,551,693 parameters (the encoder's 1280-channel last
+  latency lever, docs/design.md, "Speed facts"): 1,551,693 parameters (the encoder's 1280-channel last
   layer and the decoder block that reads it hold most of them), ~1.3 GFLOP at 256x256.
 * ``tiny``: for tests and smoke runs: 444,557 parameters, ~0.03 GFLOP at 64x64.
 """

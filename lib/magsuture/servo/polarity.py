@@ -2,8 +2,8 @@
 
 A localizer that swaps tip and tail makes the plant look like ``-g``: the
 force on the magnet and its torque both reverse, the needle moves and turns
-the opposite way to the command, and the loop runs away (``DESIGN.md``,
-physics). Frame-to-frame continuity (the supervisor) keeps a track's polarity
+the opposite way to the command, and the loop runs away (``docs/design.md``,
+"Physics"). Frame-to-frame continuity (the supervisor) keeps a track's polarity
 from flipping, but it cannot tell whether the track *started* on the wrong end,
 and a network that names the wrong end consistently passes every jump check.
 

@@ -131,7 +131,7 @@ RECOVERABLE = (Status.STALE_LOCALIZATION, Status.LOCALIZATION_UNRESPONSIVE)
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    """Limits of the supervisor; defaults after ``DESIGN.md`` (safety behaviour a rig expects).
+    """Limits of the supervisor; defaults after ``docs/design.md``, "Safety".
 
     Parameters
     ----------

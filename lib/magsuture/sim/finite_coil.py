@@ -1,6 +1,6 @@
 """Field of finite coils: current loops via complete elliptic integrals, solenoids as sums of loops.
 
-The simulated plant's ground truth (``DESIGN.md``: the controller's dipole model
+The simulated plant's ground truth (``docs/design.md``: the controller's dipole model
 must not be the plant). No scipy: the complete elliptic integrals come from the
 arithmetic-geometric mean.
 

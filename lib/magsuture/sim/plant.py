@@ -1,7 +1,8 @@
 """The simulated needle: a ground-truth plant that is deliberately NOT the controller's model.
 
-What differs from :mod:`magsuture.physics` (``DESIGN.md``: a simulation that shows far
-less error than the paper's 2.6-3.7 mm is missing friction and model error):
+What differs from :mod:`magsuture.physics` (``docs/design.md``, "The simulated plant is not
+the controller's model": a simulation that shows far less error than the paper's 2.6-3.7 mm
+is missing friction and model error):
 
 * **Finite coils** (``field_model="finite"``): each coil is a solenoid of the rig's
   radius, length and turns (:mod:`magsuture.sim.finite_coil`), not a point dipole.

@@ -7,7 +7,7 @@ fixes what stays constant during one video (where the dish lies in the frame,
 the light, the medium, the blood, the tissue, the distractors, the camera and
 the suture thread); :func:`sample_scene` draws one from the ranges of a
 :class:`SceneConfig` so that a network trained on many scenes sees the spread
-a lab's real setups have. Geometry is in dish millimetres (``DESIGN.md``);
+a lab's real setups have. Geometry is in dish millimetres (``docs/design.md``, "Coordinate conventions");
 pixels come only from the scene's :class:`~magsuture.frames.DishCalibration`.
 
 Colours are BGR triples in [0, 1] (OpenCV order), display-referred.

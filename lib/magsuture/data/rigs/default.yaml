@@ -1,9 +1,9 @@
-# The default rig of DESIGN.md, derived from the paper's hardware (Sec. II, IV).
+# The default rig of docs/design.md, derived from the paper's hardware (Sec. II, IV).
 # Lengths in mm; everything else SI. Read with magsuture.rig.load_rig("default").
 msx_format: rig
 msx_version: 1
 msx_software_version: 0.1.0
-msx_command: hand-written from DESIGN.md (physics/test_vectors.json parameters)
+msx_command: hand-written from docs/design.md (physics/test_vectors.json parameters)
 name: default
 # Four coils 70 mm from the centre on +x, +y, -x, -y; axes a_k = p_k / |p_k|.
 coil_positions_mm: [[70.0, 0.0], [0.0, 70.0], [-70.0, 0.0], [0.0, -70.0]]
