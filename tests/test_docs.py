@@ -42,3 +42,10 @@ def test_relative_links_resolve(doc: Path) -> None:
         if "://" in target or target.startswith("mailto:"):
             continue
         assert (doc.parent / target).exists(), f"{doc.relative_to(ROOT)}: link to {target}, which does not exist"
+
+
+def test_readme_is_a_manual_not_a_notebook() -> None:
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 250, "README.md is over 250 lines: the record of tries belongs in docs/notes/"
+    assert not re.search(r"\bsession \d+", text, re.I), "README.md names a session: history belongs in docs/notes/"
+    assert not re.search(r"\b[0-9a-f]{7,40}\b", text), "README.md holds a commit hash: history belongs in docs/notes/"
