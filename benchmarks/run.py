@@ -714,7 +714,7 @@ def noisy_mask(rng: np.random.Generator, n_points: int, size: int = 512) -> np.n
 
 
 def section_postprocess(ctx: Context) -> dict:
-    from magsuture.frames import DishCalibration, NEEDLE_DIAMETER_MM
+    from magsuture.geometry import DishCalibration, NEEDLE_DIAMETER_MM
     from magsuture.localize.clusters import cluster_mask, n_min_from_width
     from magsuture.localize.config import LocalizerConfig
     from magsuture.localize.pipeline import analyse_mask
@@ -923,7 +923,7 @@ def _msx(ctx: Context, *args: str, timeout_s: float, check: bool = True) -> subp
 
 def section_servo(ctx: Context) -> dict:
     from magsuture.formats.servo_log import read_servo_log
-    from magsuture.servo.metrics import timing_summary, tracking_summary
+    from magsuture.metrics.servo import timing_summary, tracking_summary
 
     path = ctx.work / "servo_path.yaml"
     _msx(ctx, "plan-path", "running", "--tissue-center", "0", "0", "--tissue-angle", "90", "--passes", "3", "--bite", "4",

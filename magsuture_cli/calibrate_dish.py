@@ -33,7 +33,7 @@ def command(source: str, out: str | None, preview: str | None, center, radius, d
     """
     from magsuture.calib import DishDetectConfig, detect_dish, draw_dish_preview, median_frame
     from magsuture.errors import InputError
-    from magsuture.frames import DishCalibration
+    from magsuture.geometry import DishCalibration
     from magsuture.video import open_source
 
     src_path = Path(source)

@@ -29,7 +29,7 @@ from magsuture.errors import InputError  # noqa: E402 - light, and needed by _fi
 
 
 def _finish(path, out: str, preview: str | None, rig_name: str, margin_mm: float | None, speed_margin: float) -> None:
-    from magsuture.control.planning import FeasibilityConfig, check_path, draw_path_preview, require_feasible
+    from magsuture.control.planning import FeasibilityConfig, check_path, require_feasible
     from magsuture.formats.outputs import check_output
     from magsuture.formats.path import write_path
     from magsuture.rig import load_rig
@@ -46,6 +46,8 @@ def _finish(path, out: str, preview: str | None, rig_name: str, margin_mm: float
     except InputError as exc:  # a waypoint outside the dish
         raise InputError(f"{out}: the rig cannot follow this path: {exc}") from None
     if preview:
+        from magsuture.metrics.plots import draw_path_preview
+
         draw_path_preview(preview, path, rig, check)
         click.echo(f"wrote {preview}", err=True)
     try:

@@ -67,6 +67,7 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
         return
     if not dataset:
         raise click.UsageError("give a DATASET (dataset.h5 from msx build-masks), or --import-smp")
+    from magsuture.metrics.segmentation import held_out_summary
     from magsuture.nn.train import TrainConfig, read_train_config, resolve_network, train_model
 
     from magsuture_cli._common import progress_bar
@@ -87,7 +88,8 @@ def command(dataset, out, config_file, import_smp, resume, name, **flags) -> Non
     click.echo(f"training {config.preset} on {device} ({torch.get_num_threads() if not config.threads else config.threads} threads)", err=True)
     reproduce = "msx " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with progress_bar("train", None, unit="step") as advance:
-        result = train_model(dataset, out, config, resume=resume, name=name, progress=advance, reproduce=reproduce)
+        result = train_model(dataset, out, config, resume=resume, name=name, progress=advance, reproduce=reproduce,
+                             evaluate=held_out_summary)
     if int(os.environ.get("RANK", "0")) != 0:
         return  # under torchrun, rank 0 reports
     click.echo(f"trained {result.steps} steps ({result.epochs_done} epochs, {result.images_per_s:.1f} images/s); model in {result.out_dir}")

@@ -45,7 +45,7 @@ from magsuture.annotate import (
 from magsuture.errors import FormatError, InputError
 from magsuture.formats.labels import ORIGIN, VideoLabels, read_labels, write_labels
 from magsuture.formats.poses import Poses, PosesWriter, read_poses
-from magsuture.frames import DishCalibration, angle_difference, heading_from_points_px
+from magsuture.geometry import DishCalibration, angle_difference, heading_from_points_px
 from magsuture.video import VideoWriter
 
 W, H = 320, 256

@@ -17,7 +17,7 @@ import pytest
 
 from magsuture.annotate import interpolate_keyframes, start_annotator
 from magsuture.formats.labels import ORIGIN, read_labels
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.video import VideoWriter
 
 pytestmark = pytest.mark.browser

@@ -23,7 +23,7 @@ from magsuture.annotate import LockHeldError, import_labels, lock_path_for, open
 from magsuture.errors import InputError
 from magsuture.formats.dish import write_dish
 from magsuture.formats.labels import ORIGIN, TissuePolygon, VideoLabels, read_labels, video_fingerprint, write_labels
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.masks import uncertain_mask_frames
 from magsuture.video import VideoWriter
 

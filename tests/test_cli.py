@@ -289,7 +289,7 @@ def test_core_library_imports_without_cli_and_torch():
         print(f"  skipped (a sibling module not written yet): {out['MISSING']}")
     assert out["FAILED"] == "", f"modules that need a blocked import or fail: {out['FAILED']}"
     assert out["LEAKED"] == ""
-    for name in ("magsuture", "magsuture.frames", "magsuture.errors", "magsuture.calib", "magsuture.video",
+    for name in ("magsuture", "magsuture.geometry", "magsuture.errors", "magsuture.calib", "magsuture.video",
                  "magsuture.formats.common", "magsuture.formats.h5common", "magsuture.formats.dish",
                  "magsuture.formats.labels", "magsuture.formats.poses", "magsuture.formats.dataset",
                  "magsuture.formats.servo_log", "magsuture.formats.path"):

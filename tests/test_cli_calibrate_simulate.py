@@ -17,7 +17,7 @@ from magsuture.errors import ConfigError, FormatError, InputError
 from magsuture.formats import recipe as recipe_format
 from magsuture.formats.dish import read_dish, write_dish
 from magsuture.formats.recipe import Recipe, read_recipe, write_recipe
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.sim import video as sim_video
 from magsuture.sim.video import plant_config_from, simulate_dataset, simulate_video
 from magsuture_cli.main import main

@@ -12,7 +12,7 @@ from magsuture.formats.dataset import DatasetWriter
 from magsuture.formats.labels import VideoLabels, write_labels
 from magsuture.formats.poses import TRACK_STATUS, PosesWriter
 from magsuture.formats.servo_log import ServoLogWriter
-from magsuture.frames import DishCalibration, needle_endpoints
+from magsuture.geometry import DishCalibration, needle_endpoints
 from magsuture_cli import main as cli_main
 
 DISH = DishCalibration(center_px=(160.0, 120.0), radius_px=100.0)

@@ -88,7 +88,7 @@ def test_refusals_name_the_file(setup, tmp_path, capsys):
     assert run("localize-video", sim.video, "--dish", d / "dish.yaml", "--model", broken, "--out", tmp_path / "x.h5") == 1
     assert "weights.pt" in capsys.readouterr().err
     other = read_labels(sim.labels).dish
-    from magsuture.frames import DishCalibration
+    from magsuture.geometry import DishCalibration
 
     write_dish(tmp_path / "big.yaml", DishCalibration(other.center_px, other.radius_px, image_size=(1280, 1024)))
     assert run("localize-video", sim.video, "--dish", tmp_path / "big.yaml", "--model", d / "model", "--out", tmp_path / "x.h5") == 1
@@ -176,7 +176,7 @@ def test_resume_refuses_other_settings_and_leaves_the_file(setup, tmp_path, caps
     assert run(*args, "--dish", d / "dish.yaml", "--resume", "--no-tracking") == 1
     assert "config.tracking (True -> False)" in capsys.readouterr().err
     other = read_labels(sim.labels).dish
-    from magsuture.frames import DishCalibration
+    from magsuture.geometry import DishCalibration
 
     write_dish(tmp_path / "moved.yaml", DishCalibration((other.center_px[0] + 9, other.center_px[1]), other.radius_px))
     assert run(*args, "--dish", tmp_path / "moved.yaml", "--resume") == 1

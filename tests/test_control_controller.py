@@ -12,7 +12,7 @@ from magsuture.control.planning import start_pose
 from magsuture.control.reference import Reference, ReferenceSample
 from magsuture.errors import ConfigError
 from magsuture.formats.path import SuturePath
-from magsuture.physics import body_to_tip_matrix, motion_matrix
+from magsuture.rig.dipole import body_to_tip_matrix, motion_matrix
 from magsuture.rig import Rig
 from magsuture.sim.plant import Plant, PlantConfig
 

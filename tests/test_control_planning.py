@@ -8,7 +8,6 @@ import pytest
 from magsuture.control.planning import (
     FeasibilityConfig,
     check_path,
-    draw_path_preview,
     predict_body,
     require_feasible,
     running_suture,
@@ -17,6 +16,7 @@ from magsuture.control.planning import (
 )
 from magsuture.errors import InputError
 from magsuture.formats.path import TissueBand, read_path, write_path
+from magsuture.metrics.plots import draw_path_preview
 from magsuture.rig import Rig
 
 RIG = Rig()

@@ -27,7 +27,7 @@ from magsuture.formats.labels import ORIGIN, TissuePolygon, VideoLabels, read_la
 from magsuture.formats.path import SuturePath, TissueBand, read_path, write_path
 from magsuture.formats.poses import TRACK_STATUS, PosesWriter, read_poses
 from magsuture.formats.servo_log import ServoLogWriter, read_servo_log
-from magsuture.frames import DishCalibration, heading_from_points_px
+from magsuture.geometry import DishCalibration, heading_from_points_px
 
 
 def refuses(exc_type, fn, *fragments):

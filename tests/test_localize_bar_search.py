@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
 from magsuture.localize import LocalizerConfig, NetGeometry
 from magsuture.localize.bar_search import search_bar, search_line
 from magsuture.localize.expectation import Expectation
@@ -101,7 +101,7 @@ def test_the_localizer_falls_back_to_the_frame_only_with_an_expectation():
 
 @pytest.mark.parametrize("theta_deg", [7.0, -120.0])
 def test_a_mask_of_less_than_half_the_needle_is_looked_past_in_the_frame(theta_deg):
-    from magsuture.frames import direction_bits
+    from magsuture.geometry import direction_bits
 
     theta = math.radians(theta_deg)
     center = np.array([-3.0, 1.0])

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from magsuture.frames import DishCalibration, direction_bits, needle_endpoints
+from magsuture.geometry import DishCalibration, direction_bits, needle_endpoints
 from magsuture.localize.correction import CenterBasis, correct_pose
 
 L = 23.5

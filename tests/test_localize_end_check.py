@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, direction_bits, needle_endpoints
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, direction_bits, needle_endpoints
 from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
 from magsuture.localize.correction import CenterBasis, correct_pose
 from magsuture.localize.end_check import doubtful_ends, end_evidence

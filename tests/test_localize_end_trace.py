@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
 from magsuture.localize.end_trace import trace_end, trace_ends
 
 DISH = DishCalibration((640.0, 512.0), 500.0)  # 11.8 px/mm, the simulator's camera
@@ -212,7 +212,7 @@ def thread_mask(center_mm, theta, thread_mm, geometry):
 
 @pytest.mark.parametrize("theta_deg", [12.0, -75.0, 160.0])
 def test_the_pipeline_does_not_place_the_needle_on_its_thread(theta_deg):
-    from magsuture.frames import direction_bits
+    from magsuture.geometry import direction_bits
     from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
 
     geo = NetGeometry.around(DISH, 256)
@@ -242,7 +242,7 @@ def test_the_pipeline_does_not_place_the_needle_on_its_thread(theta_deg):
 
 @pytest.mark.parametrize("theta_deg", [15.0, -100.0])
 def test_with_an_expectation_the_bevel_is_followed_at_the_physical_tip(theta_deg):
-    from magsuture.frames import direction_bits
+    from magsuture.geometry import direction_bits
     from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
 
     geo = NetGeometry.around(DISH, 256)
@@ -282,7 +282,7 @@ class PlantedNetwork:
 
 def test_a_turned_expectation_still_cuts_the_thread_from_the_physical_tail():
     # A reversed track asks along the heading turned by 180 deg: its tail is where the tip is.
-    from magsuture.frames import direction_bits
+    from magsuture.geometry import direction_bits
     from magsuture.localize import Expectation, Localizer, LocalizerConfig, NetGeometry
 
     geo = NetGeometry.around(DISH, 256)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from magsuture.errors import ConfigError, InputError
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, angle_difference, direction_bits, needle_endpoints
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, angle_difference, direction_bits, needle_endpoints
 from magsuture.localize import (
     STAGE_NAMES,
     BiasMap,

@@ -11,7 +11,7 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from magsuture.frames import NEEDLE_DIAMETER_MM, DishCalibration, direction_bits
+from magsuture.geometry import NEEDLE_DIAMETER_MM, DishCalibration, direction_bits
 from magsuture.localize.correction import bits_reverse, correct_pose
 from magsuture.localize.polarity import (
     PATCH_COLS,
@@ -187,7 +187,7 @@ def test_the_numpy_forward_pass_is_endnets():
 @pytest.mark.parametrize("theta_deg", [8.0, 135.0, -60.0])
 def test_the_pipeline_takes_the_tip_the_frame_shows_over_unsure_wrong_bits(theta_deg, monkeypatch):
     import magsuture.localize.pipeline as pipeline
-    from magsuture.frames import angle_difference, needle_endpoints
+    from magsuture.geometry import angle_difference, needle_endpoints
     from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
 
     scene = sample_scene("A", np.random.default_rng(515151))

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magsuture.errors import InputError
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.localize.preprocess import IMAGENET_MEAN, IMAGENET_STD, NetGeometry, Preprocessor, default_crop_px
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from magsuture.errors import ConfigError
-from magsuture.frames import DishCalibration, angle_difference
+from magsuture.geometry import DishCalibration, angle_difference
 from magsuture.localize.result import PoseEstimate, Status, TrackStatus
 from magsuture.localize.tracking import PoseKalman, Tracker, TrackerConfig
 

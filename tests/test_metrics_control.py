@@ -164,7 +164,7 @@ def test_a_run_that_ends_in_a_hold_ends_its_tracking_where_the_hold_began(tmp_pa
 
 
 def test_a_log_without_an_end_event_says_the_run_was_killed(tmp_path):
-    from magsuture.servo.metrics import NO_END_EVENT, tracking_summary
+    from magsuture.metrics.servo import NO_END_EVENT, tracking_summary
 
     killed = write_run(tmp_path / "k.servo.h5", n=50)  # rows only: SIGKILL left no stop row and no stop event
     series = servo_series(killed, name="k")

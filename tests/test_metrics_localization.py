@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magsuture.errors import InputError
-from magsuture.frames import needle_endpoints, wrap_angle
+from magsuture.geometry import needle_endpoints, wrap_angle
 from magsuture.metrics.localization import (
     LOCALIZATION_METRICS,
     LocalizationConfig,

@@ -11,7 +11,7 @@ import pytest
 from magsuture.errors import InputError
 from magsuture.formats.labels import VideoLabels, write_labels
 from magsuture.formats.poses import TRACK_STATUS, PosesWriter
-from magsuture.frames import DishCalibration, needle_endpoints
+from magsuture.geometry import DishCalibration, needle_endpoints
 from magsuture.metrics.localization_eval import evaluate_localization, pair_poses_with_labels, same_video
 
 DISH = DishCalibration(center_px=(320.0, 240.0), radius_px=200.0, diameter_mm=85.0)

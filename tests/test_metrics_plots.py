@@ -9,7 +9,7 @@ import pytest
 from matplotlib.image import imread
 
 from magsuture.errors import InputError
-from magsuture.frames import needle_endpoints
+from magsuture.geometry import needle_endpoints
 from magsuture.metrics.control import ServoSeries
 from magsuture.metrics.localization import frame_errors
 from magsuture.metrics.plots import category_bars, error_timeline, servo_run_plot, true_runs

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magsuture.errors import ConfigError, InputError
-from magsuture.frames import direction_bits, heading_dish_to_px, wrap_angle
+from magsuture.geometry import direction_bits, heading_dish_to_px, wrap_angle
 from magsuture.nn.augment import AugmentConfig, augment_sample, jitter_hsl, normalize, normalize_array, rotate_sample
 
 torch.set_num_threads(1)

@@ -55,6 +55,19 @@ def test_held_out_videos_are_never_trained_on(tmp_path):
     assert "vid1.mp4" not in result.train_videos
     card = read_model_card(tmp_path / "run")
     assert card.card["data"]["samples_test"] == 6 and card.card["data"]["samples_train"] == 18
+    assert card.card["metrics"] == {}  # no evaluator given: the network does not import the metrics
+
+
+def test_the_card_records_the_held_out_metrics_of_the_evaluator_given(tmp_path):
+    from magsuture.metrics.segmentation import held_out_summary
+
+    ds = _tiny_dataset(tmp_path / "d.h5")
+    config = TrainConfig(preset="tiny", epochs=1, batch_size=4, max_steps=1, test_videos=("vid1.mp4",))
+    result = train_model(ds, tmp_path / "run", config, evaluate=held_out_summary)
+    held_out = read_model_card(tmp_path / "run").card["metrics"]["held_out"]
+    assert held_out == result.metrics
+    assert set(held_out["per_category"]) == {"B"}  # vid1 is the B video; only held-out frames are scored
+    assert held_out["overall"]["n_frames"] == 6 and 0.0 <= held_out["overall"]["iou"] <= 1.0
 
 
 def test_training_lowers_the_loss_and_checkpoint_resumes(tmp_path):

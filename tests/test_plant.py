@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magsuture import physics as ph
+from magsuture.rig import dipole as ph
 from magsuture.errors import InputError
 from magsuture.rig import Rig
 from magsuture.sim.finite_coil import MU0, elliptic_kde, loop_field, solenoid_axis_field, solenoid_field_per_ampere

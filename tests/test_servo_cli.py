@@ -117,7 +117,7 @@ def test_servo_safety_stop_exits_1_and_says_why(tmp_path, short_path, capsys):
 
 
 def test_servo_localizer_config_reaches_the_network_localizer_and_bad_ones_are_refused(tmp_path, short_path, capsys):
-    from magsuture.frames import DishCalibration
+    from magsuture.geometry import DishCalibration
     from magsuture_cli._servo_parts import make_sensor
 
     cfg = tmp_path / "loc.yaml"

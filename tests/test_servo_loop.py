@@ -21,7 +21,7 @@ from magsuture.servo.drivers import SerialDriver, SimDriver
 from magsuture.servo.emulator import open_pty_emulator
 from magsuture.servo.loop import STAGES, LoopConfig, run_servo
 from magsuture.servo.polarity import PolarityConfig
-from magsuture.servo.metrics import timing_summary, tracking_summary
+from magsuture.metrics.servo import timing_summary, tracking_summary
 from magsuture.servo.safety import SafetyConfig, Status
 from magsuture.servo.sensors import GroundTruthSensor, Measurement, missing
 from magsuture.servo.simcam import simulated_rig

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magsuture.errors import InputError
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, needle_endpoints
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, needle_endpoints
 from magsuture.sim.render import SceneRenderer, _Thread, end_hidden_by_tissue, needle_outline_mm
 from magsuture.sim.scene import CATEGORIES, sample_scene, scene_to_dict
 from magsuture.sim.textures import polygon_signed_distance

@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import DISH_DIAMETER_MM, DishCalibration
+from magsuture.geometry import DISH_DIAMETER_MM, DishCalibration
 
 __all__ = ["DishDetectConfig", "DishDetection", "detect_dish", "median_frame", "fit_circle", "draw_dish_preview"]
 

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, direction_bits, needle_endpoints
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, direction_bits, needle_endpoints
 from magsuture.localize.preprocess import NetGeometry
 
 if TYPE_CHECKING:

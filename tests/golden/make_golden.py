@@ -36,7 +36,7 @@ from magsuture.formats.path import SuturePath, TissueBand, write_path
 from magsuture.formats.poses import TRACK_STATUS, PosesWriter
 from magsuture.formats.recipe import Recipe, write_manifest, write_recipe
 from magsuture.formats.servo_log import ServoLogWriter
-from magsuture.frames import DishCalibration, needle_endpoints
+from magsuture.geometry import DishCalibration, needle_endpoints
 from magsuture.localize.result import STAGE_NAMES, status_names
 from magsuture.masks import label_bits
 from magsuture.rig import load_rig, write_rig

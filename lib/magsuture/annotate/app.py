@@ -12,7 +12,7 @@ from magsuture.errors import InputError
 from magsuture.formats.labels import CATEGORIES, ORIGIN, VideoLabels, read_labels, video_fingerprint, write_labels
 from magsuture.formats.outputs import check_output
 from magsuture.formats.poses import read_poses
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.masks import uncertain_mask_frames
 from magsuture.video import VideoFileSource
 from magsuture.annotate.exchange import apply_keypoints, read_keypoints, write_keypoints_csv, write_keypoints_json

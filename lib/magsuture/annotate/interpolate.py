@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from magsuture.formats.labels import ORIGIN, VideoLabels
-from magsuture.frames import DishCalibration, angle_difference, heading_dish_to_px, wrap_angle
+from magsuture.geometry import DishCalibration, angle_difference, heading_dish_to_px, wrap_angle
 
 __all__ = ["interpolate_keyframes", "needle_length_px", "snap_to_length", "label_lengths_px"]
 

@@ -27,7 +27,7 @@ import numpy as np
 from magsuture.errors import InputError
 from magsuture.formats.labels import ORIGIN, VideoLabels
 from magsuture.formats.poses import TRACK_STATUS, Poses
-from magsuture.frames import angle_difference
+from magsuture.geometry import angle_difference
 
 __all__ = ["UnsureConfig", "unsure_scores", "prefill_from_poses", "review_order"]
 

@@ -12,7 +12,7 @@ import numpy as np
 from magsuture.errors import InputError
 from magsuture.formats.labels import CATEGORIES, EXACT_DISH_METHOD, VideoLabels, read_labels
 from magsuture.formats.poses import Poses
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.annotate.lock import LabelsLock
 from magsuture.annotate.refine import UnsureConfig, prefill_from_poses, review_order, unsure_scores
 from magsuture.annotate.session import AnnotationSession

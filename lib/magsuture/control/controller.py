@@ -42,7 +42,7 @@ paper's unstated choice, made here by :attr:`ControllerConfig.reverse`:
     reversal), which is what a real needle in tissue would have to do.
 
 Inputs are in the dish frame in millimetres (as localizers and paths give
-them); the physics (:mod:`magsuture.physics`) is evaluated in SI.
+them); the physics (:mod:`magsuture.rig.dipole`) is evaluated in SI.
 """
 
 from __future__ import annotations
@@ -54,8 +54,8 @@ import numpy as np
 
 from magsuture.control.reference import ReferenceSample
 from magsuture.errors import ConfigError
-from magsuture.frames import wrap_angle
-from magsuture.physics import heading_vector, min_norm_currents, motion_matrix, scale_to_limit, tip_to_body_matrix
+from magsuture.geometry import wrap_angle
+from magsuture.rig.dipole import heading_vector, min_norm_currents, motion_matrix, scale_to_limit, tip_to_body_matrix
 from magsuture.rig import Rig
 
 __all__ = ["ControllerConfig", "ControlOutput", "TipController", "saturate", "predict_pose", "REVERSE_POLICIES"]

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -34,7 +33,7 @@ from magsuture.control.controller import ControllerConfig, TipController
 from magsuture.control.reference import Reference
 from magsuture.errors import InputError
 from magsuture.formats.path import SuturePath, TissueBand
-from magsuture.frames import wrap_angle
+from magsuture.geometry import wrap_angle
 from magsuture.rig import Rig
 
 __all__ = [
@@ -50,7 +49,6 @@ __all__ = [
     "PathCheck",
     "check_path",
     "require_feasible",
-    "draw_path_preview",
 ]
 
 TURN_STYLES = ("sharp", "round")
@@ -399,75 +397,3 @@ def require_feasible(check: PathCheck, source: str = "path") -> None:
     lines = "; ".join(p.message for p in check.problems[:5])
     more = f" (and {len(check.problems) - 5} more)" if len(check.problems) > 5 else ""
     raise InputError(f"{source}: the rig cannot follow this path: {lines}{more}")
-
-
-def draw_path_preview(
-    out_png: Path | str,
-    path: SuturePath,
-    rig: Rig,
-    check: PathCheck | None = None,
-    *,
-    needles: int = 8,
-    size_px: int = 800,
-) -> Path:
-    """Draw the path over the dish, the tissue band and the workspace limit; write a PNG.
-
-    Parameters
-    ----------
-    out_png : path-like
-    path : SuturePath
-    rig : Rig
-    check : PathCheck or None
-        Draws the predicted needle at ``needles`` instants and marks problems in red.
-    needles : int
-    size_px : int
-        Width and height of the image.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Polygon
-
-    out_png = Path(out_png)
-    dish_r = rig.dish_radius_m / _MM
-    dpi = 100
-    fig, ax = plt.subplots(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
-    try:
-        ax.add_patch(Circle((0, 0), dish_r, fill=True, facecolor="#f4f4f0", edgecolor="black", lw=1.5, label="dish"))
-        if check is not None:
-            ax.add_patch(Circle((0, 0), check.workspace_radius_mm, fill=False, ls="--", edgecolor="grey", lw=1, label="workspace"))
-        if path.tissue is not None:
-            ax.add_patch(Polygon(tissue_band_polygon(path.tissue), closed=True, facecolor="#e8a0a0", edgecolor="#a04040", alpha=0.7, label="tissue"))
-        w = path.waypoints_mm
-        ax.plot(w[:, 0], w[:, 1], "-", color="#1f4fbf", lw=1.5, label=f"tip path, {path.speed_mm_s:g} mm/s")
-        ax.plot(w[:, 0], w[:, 1], "o", color="#1f4fbf", ms=3)
-        label_every = max(1, math.ceil(len(w) / 12))
-        for i in range(0, len(w), label_every):
-            ax.annotate(str(i), w[i], textcoords="offset points", xytext=(4, 4), fontsize=7, color="#1f4fbf")
-        if check is not None:
-            body = check.body
-            picks = np.linspace(0, len(body.t_s) - 1, max(2, needles)).astype(int)
-            for n, k in enumerate(picks):
-                ax.plot(*zip(body.tail_mm[k], body.tip_mm[k]), "-", color="0.2" if n == 0 else "0.55", lw=2 if n == 0 else 1)
-                ax.plot(*body.tip_mm[k], ">", color="0.2", ms=3)
-            for p in check.problems:
-                ax.plot(*p.waypoint_mm, "x", color="red", ms=10, mew=2)
-                ax.annotate(p.kind, p.waypoint_mm, textcoords="offset points", xytext=(6, -10), color="red", fontsize=8)
-        ax.set_aspect("equal")
-        lim = dish_r + 3
-        ax.set_xlim(-lim, lim)
-        ax.set_ylim(-lim, lim)
-        ax.set_xlabel("x (mm)")
-        ax.set_ylabel("y (mm)")
-        title = f"{path.kind} path: {len(w)} waypoints, {path.length_mm:.1f} mm, {path.duration_s:.0f} s"
-        if check is not None:
-            title += "  OK" if check.ok else f"  {len(check.problems)} problem(s)"
-        ax.set_title(title, fontsize=10)
-        ax.legend(loc="lower right", fontsize=7)
-        fig.tight_layout()
-        out_png.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out_png)
-    finally:
-        plt.close(fig)
-    return out_png

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from magsuture.errors import FormatError
 from magsuture.formats.common import as_float_array, read_yaml, reject_unknown_keys, require_keys, write_yaml
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 
 __all__ = ["KIND", "VERSION", "write_dish", "read_dish"]
 

@@ -42,7 +42,7 @@ import numpy as np
 from magsuture.errors import FormatError, InputError
 from magsuture.formats.common import atomic_path
 from magsuture.formats.h5common import open_h5, read_attrs, read_checked, write_stamp
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration
 
 __all__ = [
     "refuse_replacing_work",
@@ -200,7 +200,7 @@ class VideoLabels:
         The centre is the midpoint and the heading follows from the points, so the
         row is self-consistent by construction.
         """
-        from magsuture.frames import heading_from_points_px
+        from magsuture.geometry import heading_from_points_px
 
         if tip_px is None or tail_px is None:
             self.clear_pose(i)

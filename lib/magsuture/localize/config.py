@@ -10,7 +10,7 @@ from typing import Any
 
 from magsuture.errors import ConfigError
 from magsuture.formats.common import reject_unknown_keys, typed_options
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM
 from magsuture.localize.bar_search import DEFAULT_LINE_FRACTION
 from magsuture.localize.clusters import DEFAULT_EPS, DEFAULT_MIN_SAMPLES
 from magsuture.localize.debias import DEFAULT_ALPHA, DEFAULT_THRESHOLD

@@ -2,7 +2,7 @@
 
 The fitted line leaves two ambiguities. Its direction is known only up to 180
 degrees: ``angle_left`` decides when the line is nearer horizontal, ``angle_up``
-when nearer vertical (:func:`magsuture.frames.heading_consistent_with_bits`).
+when nearer vertical (:func:`magsuture.geometry.heading_consistent_with_bits`).
 Its ends may be the needle's ends or where it vanishes under tissue:
 ``tip_visible`` and ``tail_visible`` say which end to trust; when both are
 called visible, the frame may still show that one of them is not the needle's
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magsuture.frames import NEEDLE_LENGTH_MM, heading_consistent_with_bits, heading_from_points_mm, needle_endpoints
+from magsuture.geometry import NEEDLE_LENGTH_MM, heading_consistent_with_bits, heading_from_points_mm, needle_endpoints
 
 __all__ = ["CenterBasis", "CorrectedPose", "bits_reverse", "correct_pose"]
 

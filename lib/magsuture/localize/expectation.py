@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import needle_endpoints
+from magsuture.geometry import needle_endpoints
 
 __all__ = ["Expectation", "expectation_region", "expected_segment_net", "near_segment"]
 

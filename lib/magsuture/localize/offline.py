@@ -29,7 +29,7 @@ import numpy as np
 from magsuture.errors import InputError
 from magsuture.formats.labels import video_fingerprint
 from magsuture.formats.poses import Poses, PosesWriter, read_poses, resume_state_table
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.overlay import debug_images, draw_overlay
 from magsuture.localize.pipeline import Localizer

@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import DishCalibration, heading_from_points_mm
+from magsuture.geometry import DishCalibration, heading_from_points_mm
 from magsuture.localize.bar_search import search_bar
 from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig

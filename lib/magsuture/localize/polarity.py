@@ -93,7 +93,7 @@ def bits_log_odds(end_a_mm, end_b_mm, angle_up: float, angle_left: float) -> flo
     Each bit speaks in proportion to how much its component decides: ``angle_up`` (sin > 0)
     through ``sin(theta)``, ``angle_left`` (cos < 0) through ``-cos(theta)``. Near the
     horizontal ``angle_up`` says little and ``angle_left`` much, as in the paper's hard rule
-    (:func:`magsuture.frames.heading_consistent_with_bits`), which this softens.
+    (:func:`magsuture.geometry.heading_consistent_with_bits`), which this softens.
     """
     d = np.asarray(end_b_mm, dtype=float) - np.asarray(end_a_mm, dtype=float)
     c, s = d / max(float(np.hypot(*d)), 1e-12)

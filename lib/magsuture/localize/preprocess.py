@@ -25,7 +25,8 @@ import cv2
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
+from magsuture.normalization import IMAGENET_MEAN, IMAGENET_STD
 
 __all__ = [
     "IMAGENET_MEAN",
@@ -37,10 +38,6 @@ __all__ = [
     "default_crop_px",
 ]
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)
-"""Per-channel RGB mean of the ImageNet-pretrained weights (paper Sec. III-B)."""
-IMAGENET_STD = (0.229, 0.224, 0.225)
-"""Per-channel RGB standard deviation of the ImageNet-pretrained weights."""
 log = logging.getLogger(__name__)
 
 DEFAULT_CROP_MARGIN = 0.02

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from magsuture.frames import DishCalibration, needle_endpoints, wrap_angle
+from magsuture.geometry import DishCalibration, needle_endpoints, wrap_angle
 
 __all__ = ["Status", "TrackStatus", "STAGE_NAMES", "PoseEstimate", "LocalizationResult", "status_names"]
 

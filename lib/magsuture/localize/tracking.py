@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from magsuture.errors import ConfigError
-from magsuture.frames import NEEDLE_LENGTH_MM, DishCalibration, angle_difference, wrap_angle
+from magsuture.geometry import NEEDLE_LENGTH_MM, DishCalibration, angle_difference, wrap_angle
 from magsuture.localize.result import PoseEstimate, Status, TrackStatus
 
 __all__ = ["TrackerConfig", "PoseKalman", "TrackOutput", "Tracker", "TRACKER_STATE_SIZE"]

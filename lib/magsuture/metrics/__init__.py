@@ -5,7 +5,8 @@ Modules:
 * :mod:`~magsuture.metrics.localization`: per-frame classification and errors of poses, summaries.
 * :mod:`~magsuture.metrics.localization_eval`: poses files against labels files (pairing, dish, rows).
 * :mod:`~magsuture.metrics.segmentation`: mask IoU/precision/recall and per-bit accuracy of a model.
-* :mod:`~magsuture.metrics.control`: tip tracking, currents and loop timing of servo logs.
+* :mod:`~magsuture.metrics.control`: tip tracking, currents and loop timing of servo logs, per category.
+* :mod:`~magsuture.metrics.servo`: the numbers of one ``servo.h5`` (tracking error, timing, how it ended).
 * :mod:`~magsuture.metrics.report`: ``metrics.json`` / ``metrics.csv`` with stable columns, comparison.
 * :mod:`~magsuture.metrics.paper`: the paper's numbers to set beside ours.
 * :mod:`~magsuture.metrics.plots`: PNG plots (matplotlib, Agg); import it explicitly.

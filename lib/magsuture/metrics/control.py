@@ -21,7 +21,7 @@ import yaml
 from magsuture.errors import InputError
 from magsuture.formats.servo_log import ServoLog
 from magsuture.metrics.spans import true_runs
-from magsuture.servo.metrics import NO_END_EVENT, end_of, holds_of
+from magsuture.metrics.servo import NO_END_EVENT, end_of, holds_of
 from magsuture.servo.safety import Status
 
 __all__ = [

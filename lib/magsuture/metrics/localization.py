@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import angle_difference, wrap_angle
+from magsuture.geometry import angle_difference, wrap_angle
 
 __all__ = [
     "LocalizationConfig",

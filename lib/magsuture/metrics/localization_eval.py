@@ -23,7 +23,7 @@ import numpy as np
 from magsuture.errors import InputError
 from magsuture.formats.labels import CATEGORIES, VideoLabels, read_labels
 from magsuture.formats.poses import Poses, read_poses
-from magsuture.frames import DishCalibration, needle_endpoints
+from magsuture.geometry import DishCalibration, needle_endpoints
 from magsuture.metrics.localization import FrameErrors, LocalizationConfig, concat_errors, frame_errors, summarize_localization
 
 __all__ = [

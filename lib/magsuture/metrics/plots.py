@@ -1,4 +1,4 @@
-"""PNG plots of evaluation reports: bars per category beside the paper's, errors over time, servo paths.
+"""PNG plots: bars per category beside the paper's, errors over time, servo runs, a planned path over the dish.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg
 canvas (not pyplot), so plotting needs no display and never changes the
@@ -15,16 +15,19 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle, Patch
+from matplotlib.patches import Circle, Patch, Polygon
 
+from magsuture.control.planning import PathCheck, tissue_band_polygon
 from magsuture.errors import InputError
+from magsuture.formats.path import SuturePath
 from magsuture.metrics.control import ServoSeries
 from magsuture.metrics.localization import FrameErrors
 from magsuture.metrics.paper import paper_value
 from magsuture.metrics.report import HEADLINES, Report
 from magsuture.metrics.spans import true_runs
+from magsuture.rig import Rig
 
-__all__ = ["category_bars", "error_timeline", "servo_run_plot", "true_runs"]
+__all__ = ["category_bars", "draw_path_preview", "error_timeline", "servo_run_plot", "true_runs"]
 
 _OURS = "#2b6cb0"
 _PAPER = "#bbbbbb"
@@ -238,3 +241,68 @@ def servo_run_plot(series: ServoSeries, path: os.PathLike | str, *, dish_radius_
     rms = float(np.sqrt(np.mean(known**2))) if len(known) else math.nan
     fig.suptitle(f"{series.name} (environment {series.environment}): tip RMS {rms:.2f} mm", fontsize=11)
     return _save(fig, path)
+
+
+def draw_path_preview(
+    out_png: Path | str,
+    path: SuturePath,
+    rig: Rig,
+    check: PathCheck | None = None,
+    *,
+    needles: int = 8,
+    size_px: int = 800,
+) -> Path:
+    """Draw the path over the dish, the tissue band and the workspace limit; write a PNG.
+
+    Parameters
+    ----------
+    out_png : path-like
+    path : SuturePath
+    rig : Rig
+    check : PathCheck or None
+        Draws the predicted needle at ``needles`` instants and marks problems in red.
+    needles : int
+    size_px : int
+        Width and height of the image.
+    """
+    out_png = Path(out_png)
+    dish_r = rig.dish_radius_m / 1e-3
+    dpi = 100
+    fig = Figure(figsize=(size_px / dpi, size_px / dpi), dpi=dpi)
+    ax = fig.add_subplot()
+    ax.add_patch(Circle((0, 0), dish_r, fill=True, facecolor="#f4f4f0", edgecolor="black", lw=1.5, label="dish"))
+    if check is not None:
+        ax.add_patch(Circle((0, 0), check.workspace_radius_mm, fill=False, ls="--", edgecolor="grey", lw=1, label="workspace"))
+    if path.tissue is not None:
+        ax.add_patch(Polygon(tissue_band_polygon(path.tissue), closed=True, facecolor="#e8a0a0", edgecolor="#a04040", alpha=0.7, label="tissue"))
+    w = path.waypoints_mm
+    ax.plot(w[:, 0], w[:, 1], "-", color="#1f4fbf", lw=1.5, label=f"tip path, {path.speed_mm_s:g} mm/s")
+    ax.plot(w[:, 0], w[:, 1], "o", color="#1f4fbf", ms=3)
+    label_every = max(1, math.ceil(len(w) / 12))
+    for i in range(0, len(w), label_every):
+        ax.annotate(str(i), w[i], textcoords="offset points", xytext=(4, 4), fontsize=7, color="#1f4fbf")
+    if check is not None:
+        body = check.body
+        picks = np.linspace(0, len(body.t_s) - 1, max(2, needles)).astype(int)
+        for n, k in enumerate(picks):
+            ax.plot(*zip(body.tail_mm[k], body.tip_mm[k]), "-", color="0.2" if n == 0 else "0.55", lw=2 if n == 0 else 1)
+            ax.plot(*body.tip_mm[k], ">", color="0.2", ms=3)
+        for p in check.problems:
+            ax.plot(*p.waypoint_mm, "x", color="red", ms=10, mew=2)
+            ax.annotate(p.kind, p.waypoint_mm, textcoords="offset points", xytext=(6, -10), color="red", fontsize=8)
+    ax.set_aspect("equal")
+    lim = dish_r + 3
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    title = f"{path.kind} path: {len(w)} waypoints, {path.length_mm:.1f} mm, {path.duration_s:.0f} s"
+    if check is not None:
+        title += "  OK" if check.ok else f"  {len(check.problems)} problem(s)"
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="lower right", fontsize=7)
+    fig.tight_layout()
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(out_png)
+    return out_png

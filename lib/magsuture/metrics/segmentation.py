@@ -19,9 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import BIT_NAMES
+from magsuture.geometry import BIT_NAMES
 
 __all__ = [
+    "held_out_summary",
     "SEGMENTATION_METRICS",
     "mask_counts",
     "bit_counts",
@@ -229,3 +230,27 @@ def evaluate_segmentation(
         category=reader.categories[idx].astype(str),
         video=np.asarray([str(names[i]) for i in video_index], dtype=str),
     )
+
+
+def held_out_summary(
+    reader,
+    predict_fn: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    indices: Sequence[int] | np.ndarray,
+    batch_size: int = 8,
+) -> dict:
+    """The held-out metrics a model card records: ``{"overall": {...}, "per_category": {"A": {...}, ...}}``.
+
+    :func:`evaluate_segmentation` pooled overall and per category, NaN written as None
+    (YAML has no NaN a reader agrees on). :func:`magsuture.nn.train.train_model` takes it
+    as its ``evaluate``.
+    """
+    rows = segmentation_rows(evaluate_segmentation(reader, predict_fn, indices, batch_size))
+
+    def clean(row: dict) -> dict:
+        return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()
+                if k not in ("scope", "name", "category", "pose")}
+
+    return {
+        "overall": next(clean(r) for r in rows if r["scope"] == "overall"),
+        "per_category": {r["name"]: clean(r) for r in rows if r["scope"] == "category"},
+    }

@@ -2,7 +2,7 @@
 changes) and the network's input normalisation.
 
 A sample is ``image`` (H, W, 3) uint8 RGB, ``mask`` (H, W) uint8, ``bits`` (4,) float in
-:data:`magsuture.frames.BIT_NAMES` order, and the dish heading ``theta`` (radians, NaN when the
+:data:`magsuture.geometry.BIT_NAMES` order, and the dish heading ``theta`` (radians, NaN when the
 needle is absent). The bits alone do not fix the heading (they give its quadrant), so rotation
 takes and returns ``theta`` and recomputes ``angle_up``/``angle_left`` from the rotated heading.
 """
@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from magsuture.errors import ConfigError, InputError
-from magsuture.frames import direction_bits, wrap_angle
+from magsuture.geometry import direction_bits, wrap_angle
 from magsuture.nn.model import IMAGENET_MEAN, IMAGENET_STD
 
 __all__ = [
@@ -93,7 +93,7 @@ def rotate_sample(image: np.ndarray, mask: np.ndarray, bits: np.ndarray, theta: 
 
     A counter-clockwise rotation in the image is a counter-clockwise rotation in the dish frame
     (both have y up as seen), so the heading becomes ``wrap_angle(theta + angle_rad)`` and
-    ``angle_up``/``angle_left`` are :func:`~magsuture.frames.direction_bits` of it.
+    ``angle_up``/``angle_left`` are :func:`~magsuture.geometry.direction_bits` of it.
     ``tip_visible``/``tail_visible`` are kept (the dish circle, centred in the crop, stays in
     view). Pixels rotated in from outside are black.
 

@@ -3,7 +3,7 @@
 A runner takes a normalised batch, ``(N, 3, H, W)`` float32 numpy (from
 :func:`magsuture.nn.augment.normalize_array`), and returns ``(mask_prob, bits)``:
 ``(N, H, W)`` float32 needle probabilities (after the sigmoid) and ``(N, 4)`` float32 bits in
-:data:`magsuture.frames.BIT_NAMES` order. Runners are callables with ``backend``,
+:data:`magsuture.geometry.BIT_NAMES` order. Runners are callables with ``backend``,
 ``input_size`` and ``description`` attributes.
 
 Which backend is fastest depends on the CPU (docs/design.md, "Speed facts"): on the reference

@@ -47,7 +47,7 @@ class ClassificationHead(nn.Sequential):
     in_channels : int
         The encoder's last channels (1280).
     classes : int
-        Number of bits (4: ``magsuture.frames.BIT_NAMES``).
+        Number of bits (4: ``magsuture.geometry.BIT_NAMES``).
     dropout : float
         Dropout probability before the linear layer (smp's default 0.2); 0 disables it.
     """

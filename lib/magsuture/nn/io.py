@@ -37,7 +37,7 @@ import yaml
 
 from magsuture.errors import ConfigError, FormatError, InputError
 from magsuture.formats.common import atomic_path, read_yaml, require_keys, reject_unknown_keys, write_yaml
-from magsuture.frames import BIT_NAMES
+from magsuture.geometry import BIT_NAMES
 from magsuture.nn._state import check_against, load_tensor_file, sha256_file, strip_prefix
 from magsuture.nn.model import IMAGENET_MEAN, IMAGENET_STD, OUTPUT_STRIDE, NeedleNet, NetConfig, count_parameters
 

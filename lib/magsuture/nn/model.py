@@ -8,7 +8,7 @@ smp weights load strictly and give the same outputs.
 Input: ``(N, 3, H, W)`` float, RGB scaled to [0, 1] then normalised with :data:`IMAGENET_MEAN`
 and :data:`IMAGENET_STD` (:func:`magsuture.nn.augment.normalize`); H and W multiples of 32.
 Outputs: mask logits ``(N, 1, H, W)`` (sigmoid gives the needle probability) and the bits
-``(N, 4)`` in [0, 1], ordered as :data:`magsuture.frames.BIT_NAMES`.
+``(N, 4)`` in [0, 1], ordered as :data:`magsuture.geometry.BIT_NAMES`.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ import torch
 from torch import nn
 
 # One definition of the input normalisation, shared with the pre-processing (paper Sec. III-B).
-from magsuture.localize.preprocess import IMAGENET_MEAN, IMAGENET_STD
+from magsuture.normalization import IMAGENET_MEAN, IMAGENET_STD
 from magsuture.errors import ConfigError, InputError
-from magsuture.frames import BIT_NAMES
+from magsuture.geometry import BIT_NAMES
 from magsuture.nn.decoder import UnetDecoder
 from magsuture.nn.encoder import MobileNetV2Encoder
 from magsuture.nn.heads import ClassificationHead, SegmentationHead

@@ -291,10 +291,15 @@ def predict_dataset(
     return np.concatenate(masks), np.concatenate(bits)
 
 
-def _evaluate(model: NeedleNet, reader: DatasetReader, indices: np.ndarray, device: torch.device, amp: bool, batch_size: int) -> dict[str, Any]:
-    """Held-out metrics (paper Fig. 6): ``{"overall": {...}, "per_category": {"A": {...}, ...}}``."""
-    from magsuture.metrics.segmentation import evaluate_segmentation, segmentation_rows
+HeldOutEvaluator = Callable[[DatasetReader, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], np.ndarray, int], dict[str, Any]]
+"""``evaluate(reader, predict, indices, batch_size) -> metrics``: how a run scores its held-out
+videos (:func:`magsuture.metrics.segmentation.held_out_summary`); ``predict(images)`` takes
+(n, S, S, 3) uint8 RGB and returns (n, S, S) mask and (n, 4) bit probabilities."""
 
+
+def _evaluate(model: NeedleNet, reader: DatasetReader, indices: np.ndarray, device: torch.device, amp: bool, batch_size: int,
+              evaluate: HeldOutEvaluator) -> dict[str, Any]:
+    """Held-out metrics (paper Fig. 6) of ``model`` on ``indices``, by ``evaluate``."""
     model.eval()
 
     @torch.no_grad()
@@ -304,12 +309,7 @@ def _evaluate(model: NeedleNet, reader: DatasetReader, indices: np.ndarray, devi
             m, b = model(x)
         return torch.sigmoid(m.float())[:, 0].cpu().numpy(), b.float().cpu().numpy()
 
-    rows = segmentation_rows(evaluate_segmentation(reader, predict, indices, batch_size))
-    clean = lambda r: {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items() if k not in ("scope", "name", "category", "pose")}
-    return {
-        "overall": next(clean(r) for r in rows if r["scope"] == "overall"),
-        "per_category": {r["name"]: clean(r) for r in rows if r["scope"] == "category"},
-    }
+    return evaluate(reader, predict, indices, batch_size)
 
 
 class _LogitsForward(torch.nn.Module):
@@ -442,6 +442,7 @@ def train_model(
     name: str | None = None,
     progress: Callable[..., None] | None = None,
     reproduce: str | None = None,
+    evaluate: HeldOutEvaluator | None = None,
 ) -> TrainResult:
     """Train on ``dataset`` (dataset.h5); write checkpoints and the model directory to ``out_dir``.
 
@@ -455,11 +456,16 @@ def train_model(
         Continue from ``out_dir/checkpoint.pt``.
     progress : callable, optional
         Called as ``progress(n_steps, total=..., info=...)``.
+    evaluate : HeldOutEvaluator, optional
+        How the held-out videos are scored, every ``eval_every`` epochs and at the end
+        (:func:`magsuture.metrics.segmentation.held_out_summary`, what ``msx train`` passes).
+        None: no held-out metrics (the network is kept low in the house: it does not import
+        the metrics).
 
     Returns
     -------
     TrainResult
-        The held-out metrics are in ``metrics`` (per category and overall).
+        The held-out metrics are in ``metrics`` (per category and overall), when ``evaluate`` is given.
 
     Raises
     ------
@@ -612,8 +618,8 @@ def train_model(
                         last_ckpt = time.monotonic()
                 else:
                     epoch += 1
-                    if len(test_idx) and rank == 0 and (epoch % max(1, config.eval_every) == 0) and epoch < config.epochs:
-                        metrics = _evaluate(model, reader, test_idx, device, config.amp, 2 * config.batch_size)
+                    if evaluate and len(test_idx) and rank == 0 and (epoch % max(1, config.eval_every) == 0) and epoch < config.epochs:
+                        metrics = _evaluate(model, reader, test_idx, device, config.amp, 2 * config.batch_size, evaluate)
                         log.info("epoch %d held-out IoU %.3f", epoch, metrics.get("overall", {}).get("iou", float("nan")))
                     continue
                 break  # max_steps reached inside the epoch
@@ -624,8 +630,8 @@ def train_model(
             raise
         save_checkpoint()
         if rank == 0:
-            if len(test_idx):
-                metrics = _evaluate(model, reader, test_idx, device, config.amp, 2 * config.batch_size)
+            if evaluate and len(test_idx):
+                metrics = _evaluate(model, reader, test_idx, device, config.amp, 2 * config.batch_size, evaluate)
             card = {
                 "name": name or out_dir.name,
                 "training": {**config.to_dict(), "steps": step, "epochs_done": epoch, "images_per_s": images_seen / max(t_train, 1e-9),

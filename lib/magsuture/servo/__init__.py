@@ -9,6 +9,7 @@ Submodules are imported explicitly:
 * :mod:`~magsuture.servo.simcam` -- :class:`~magsuture.servo.simcam.SimCamera` (the plant as a camera) and
   the video/camera adapter;
 * :mod:`~magsuture.servo.safety` -- :class:`~magsuture.servo.safety.SafetySupervisor` and the status codes;
-* :mod:`~magsuture.servo.loop` -- :func:`~magsuture.servo.loop.run_servo`, the fixed-rate loop and its log;
-* :mod:`~magsuture.servo.metrics` -- tracking RMS and loop timing from a ``servo.h5``.
+* :mod:`~magsuture.servo.loop` -- :func:`~magsuture.servo.loop.run_servo`, the fixed-rate loop and its log.
+
+The numbers of a finished run (tracking RMS, loop timing) are in :mod:`magsuture.metrics.servo`.
 """

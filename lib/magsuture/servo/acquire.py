@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magsuture.frames import wrap_angle
+from magsuture.geometry import wrap_angle
 from magsuture.localize.expectation import Expectation
 from magsuture.servo.safety import SafetyConfig, Status, Stop
 from magsuture.servo.sensors import Measurement

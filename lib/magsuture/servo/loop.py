@@ -70,7 +70,7 @@ from magsuture.control.reference import Reference
 from magsuture.errors import ConfigError, DeviceError, interruption_name
 from magsuture.formats.path import SuturePath, write_path
 from magsuture.formats.servo_log import ServoLogWriter
-from magsuture.frames import angle_difference
+from magsuture.geometry import angle_difference
 from magsuture.rig import Rig
 from magsuture.localize.expectation import Expectation
 from magsuture.servo.acquire import StartAcquisition

@@ -36,7 +36,7 @@ import numpy as np
 
 from magsuture.control.controller import predict_pose
 from magsuture.errors import ConfigError
-from magsuture.frames import angle_difference, needle_endpoints
+from magsuture.geometry import angle_difference, needle_endpoints
 from magsuture.rig import Rig
 
 __all__ = ["PolarityConfig", "PolarityEvidence", "PolarityMonitor"]

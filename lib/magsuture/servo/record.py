@@ -23,7 +23,7 @@ import numpy as np
 
 from magsuture.errors import InputError
 from magsuture.formats.labels import TissuePolygon, VideoLabels, video_fingerprint, write_labels
-from magsuture.frames import NEEDLE_LENGTH_MM, needle_endpoints
+from magsuture.geometry import NEEDLE_LENGTH_MM, needle_endpoints
 from magsuture.sim.render import end_hidden_by_tissue
 from magsuture.sim.video import labels_path_for
 from magsuture.video import VideoWriter

@@ -66,7 +66,7 @@ from enum import IntEnum
 import numpy as np
 
 from magsuture.errors import ConfigError
-from magsuture.frames import angle_difference, needle_endpoints, wrap_angle
+from magsuture.geometry import angle_difference, needle_endpoints, wrap_angle
 from magsuture.rig import Rig
 from magsuture.servo.sensors import Measurement
 

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import NEEDLE_LENGTH_MM, wrap_angle
+from magsuture.geometry import NEEDLE_LENGTH_MM, wrap_angle
 
 __all__ = [
     "Measurement",

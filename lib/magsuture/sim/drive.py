@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import angle_difference
-from magsuture.physics import min_norm_currents, motion_matrix, scale_to_limit, tip_to_body_matrix
+from magsuture.geometry import angle_difference
+from magsuture.rig.dipole import min_norm_currents, motion_matrix, scale_to_limit, tip_to_body_matrix
 from magsuture.rig import Rig
 from magsuture.sim.plant import Plant, PlantConfig
 

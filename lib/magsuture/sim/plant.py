@@ -1,6 +1,6 @@
 """The simulated needle: a ground-truth plant that is deliberately NOT the controller's model.
 
-What differs from :mod:`magsuture.physics` (``docs/design.md``, "The simulated plant is not
+What differs from :mod:`magsuture.rig.dipole` (``docs/design.md``, "The simulated plant is not
 the controller's model": a simulation that shows far less error than the paper's 2.6-3.7 mm
 is missing friction and model error):
 
@@ -60,8 +60,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import NEEDLE_DIAMETER_MM
-from magsuture.physics import coil_field_per_ampere, cross2, heading_vector
+from magsuture.geometry import NEEDLE_DIAMETER_MM
+from magsuture.rig.dipole import coil_field_per_ampere, cross2, heading_vector
 from magsuture.rig import Rig
 from magsuture.sim.finite_coil import solenoid_field_per_ampere
 
@@ -240,7 +240,7 @@ def magnet_sample_offsets(column_length_m: float, samples: int) -> np.ndarray:
 
 
 def _wrap(theta: float) -> float:
-    """Radians into (-pi, pi] (scalar, fast path of :func:`magsuture.frames.wrap_angle`)."""
+    """Radians into (-pi, pi] (scalar, fast path of :func:`magsuture.geometry.wrap_angle`)."""
     if -math.pi < theta <= math.pi:
         return theta
     return math.pi - (math.pi - theta) % (2.0 * math.pi)
@@ -394,7 +394,7 @@ class Plant:
     def _dipole_field_and_derivative(self, pts: np.ndarray, h: np.ndarray, i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Dipole ``B`` and ``(h . grad) B`` at ``pts`` (N, 2) in one pass (the plant's hot loop).
 
-        Same closed forms as :mod:`magsuture.physics`, contracted with ``h`` before
+        Same closed forms as :mod:`magsuture.rig.dipole`, contracted with ``h`` before
         summing over coils: ``J h = (3 m I / delta^4) [h (d^.a) + d^ (a.h) + a (d^.h) - 5 d^ (d^.h)(d^.a)]``.
         """
         rig = self.true_rig

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, needle_endpoints, wrap_angle
+from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, needle_endpoints, wrap_angle
 from magsuture.sim.scene import Scene, ThreadLook
 from magsuture.sim.textures import PixelGrid, build_static_layers, polygon_signed_distance, smoothstep
 

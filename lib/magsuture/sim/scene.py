@@ -8,7 +8,7 @@ the light, the medium, the blood, the tissue, the distractors, the camera and
 the suture thread); :func:`sample_scene` draws one from the ranges of a
 :class:`SceneConfig` so that a network trained on many scenes sees the spread
 a lab's real setups have. Geometry is in dish millimetres (``docs/design.md``, "Coordinate conventions");
-pixels come only from the scene's :class:`~magsuture.frames.DishCalibration`.
+pixels come only from the scene's :class:`~magsuture.geometry.DishCalibration`.
 
 Colours are BGR triples in [0, 1] (OpenCV order), display-referred.
 """
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 
 __all__ = [
     "CATEGORIES",

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from magsuture.frames import DishCalibration
+from magsuture.geometry import DishCalibration
 from magsuture.sim.scene import Background, Blood, DishLook, Lighting, Scene, TissueSlab
 
 __all__ = [

@@ -1,7 +1,7 @@
 """The electromagnet rig: coils, needle, drag and limits, and its ``rig.yaml`` file.
 
 A :class:`Rig` holds every physical constant the controller's dipole model
-(:mod:`magsuture.physics`) and the simulated plant (:mod:`magsuture.sim.plant`)
+(:mod:`magsuture.rig.dipole`) and the simulated plant (:mod:`magsuture.sim.plant`)
 need. Inside it everything is SI (metres, tesla, amperes, seconds); the YAML
 file uses millimetres for lengths, with the unit in every key.
 
@@ -47,13 +47,13 @@ import numpy as np
 
 from magsuture.errors import FormatError, InputError
 from magsuture.formats.common import as_float_array, read_yaml, reject_unknown_keys, require_keys, write_yaml
-from magsuture.frames import DISH_DIAMETER_MM, NEEDLE_LENGTH_MM
+from magsuture.geometry import DISH_DIAMETER_MM, NEEDLE_LENGTH_MM
 
 __all__ = ["KIND", "VERSION", "RIGS_DIR", "Rig", "load_rig", "save_rig", "read_rig", "write_rig", "rig_names"]
 
 KIND = "rig"
 VERSION = 1
-RIGS_DIR = Path(__file__).resolve().parent / "data" / "rigs"
+RIGS_DIR = Path(__file__).resolve().parents[1] / "data" / "rigs"
 """Where the rigs shipped with the package live; a bare name ``X`` means ``RIGS_DIR / 'X.yaml'``."""
 
 _MM_PER_M = 1000.0

@@ -28,8 +28,8 @@ from __future__ import annotations
 import numpy as np
 
 from magsuture.errors import InputError
-from magsuture.frames import NEEDLE_LENGTH_MM
-from magsuture.rig import Rig
+from magsuture.geometry import NEEDLE_LENGTH_MM
+from magsuture.rig.hardware import Rig
 
 __all__ = [
     "heading_vector",

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from magsuture import physics as ph
+from magsuture.rig import dipole as ph
 from magsuture.errors import InputError
 from magsuture.rig import Rig, load_rig
 

@@ -1,4 +1,4 @@
-"""Tests of :mod:`magsuture.frames`: pixel <-> millimetre conversions, headings, bits."""
+"""Tests of :mod:`magsuture.geometry`: pixel <-> millimetre conversions, headings, bits."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magsuture.errors import InputError
-from magsuture.frames import (
+from magsuture.geometry import (
     BIT_NAMES,
     DISH_DIAMETER_MM,
     NEEDLE_LENGTH_MM,
