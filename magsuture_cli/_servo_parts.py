@@ -128,28 +128,15 @@ def make_sensor(kind: str, source: str, noise_mm: float, noise_deg: float, laten
         raise InputError(f"--localizer {kind!r}: expected truth or network")
     if dish is None:
         raise InputError("--localizer network needs the dish calibration: give --dish dish.yaml (msx calibrate-dish)")
-    import numpy as np
-
-    from magsuture.localize.config import LocalizerConfig
-    from magsuture.localize.pipeline import Localizer
-    from magsuture.models_dir import resolve_model_dir
-    from magsuture.nn.export import make_runner
-    from magsuture.nn.io import read_model_card
+    from magsuture.localize.runtime import open_localizer
     from magsuture.servo.sensors import LocalizerSensor
 
-    model_dir = resolve_model_dir(model)
-    card = read_model_card(model_dir)
-    size = card.input_size[0]
     # The loop tracks on its own, with the dipole model and the currents (magsuture.servo.safety): the
     # video tracker's Kalman filter knows neither and drags the pose after a wrong frame, so each
     # frame's own pose (the raw estimate) is what the supervisor judges.
     options = {**(settings or {}), "tracking": False}
-    options.setdefault("input_size", size)
-    config = LocalizerConfig.from_mapping(options, source=settings_source or "localizer options")
-    if config.input_size != size:
-        raise InputError(f"{settings_source}: input_size {config.input_size} does not match the model's {size} ({model_dir})")
-    runner = make_runner(model_dir, backend=backend, threads=threads)
+    opened = open_localizer(model, options, backend=backend, threads=threads, source=settings_source or "localizer options")
     # Warm the runtime up: its first call allocates and would look like a stale localization.
-    runner(np.zeros((1, 3, size, size), np.float32))
-    localizer = Localizer(dish, runner, config, rng=rng)
-    return LocalizerSensor(localizer, estimate="raw", name=f"network ({model_dir.name})")
+    opened.warm_up()
+    localizer = opened.localizer(dish, rng=rng)
+    return LocalizerSensor(localizer, estimate="raw", name=f"network ({opened.model_dir.name})")

@@ -137,11 +137,11 @@ def _model_predict_fn(model_dir: Path, backend: str, threads: int):
     from magsuture.errors import InputError
 
     try:
+        from magsuture.localize.runtime import open_localizer
         from magsuture.nn.augment import normalize_array
-        from magsuture.nn.export import make_runner
     except ImportError as exc:
         raise InputError(f"--model {model_dir}: the network code is not available ({exc})") from None
-    runner = make_runner(model_dir, backend, threads)
+    runner = open_localizer(model_dir, backend=backend, threads=threads).runner
 
     def predict(images):
         mask, bits = runner(normalize_array(images))

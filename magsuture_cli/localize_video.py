@@ -114,13 +114,10 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     import logging
 
     from magsuture.calib import detect_dish, median_frame
-    from magsuture.errors import InputError
     from magsuture.formats.dish import read_dish
-    from magsuture.localize.config import LocalizerConfig
     from magsuture.localize.offline import localize_video
+    from magsuture.localize.runtime import open_localizer
     from magsuture.models_dir import resolve_model_dir
-    from magsuture.nn.export import make_runner
-    from magsuture.nn.io import read_model_card
     from magsuture.video import VideoFileSource
 
     from magsuture_cli._common import progress_bar, read_options_yaml
@@ -136,22 +133,15 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
     model_files = [p for p in model_dir.iterdir() if p.is_file()]
     inputs = [*map(Path, videos), *(d for d in dishes.values() if d is not None), *([Path(config_file)] if config_file else []), *model_files]
     plan = _plan_outputs(videos, out, out_dir, overlay, debug_dir, inputs)
-    card = read_model_card(model_dir)
     settings = read_options_yaml(config_file, "localizer options")
-    settings.setdefault("input_size", card.input_size[0])
     if no_tracking:
         settings["tracking"] = False
     if roi_px is not None:
         settings["roi_px"] = roi_px
-    config = LocalizerConfig.from_mapping(settings, source=config_file or "options")
-    if config.input_size != card.input_size[0]:
-        raise InputError(f"input_size {config.input_size} does not match the model's {card.input_size[0]} ({model_dir})")
-    runner = make_runner(model_dir, backend=backend, threads=threads, device=device)
-    roi_runner = None
-    if config.roi_px is not None:
-        roi_runner = make_runner(model_dir, backend=backend, threads=threads, device=device, input_size=(config.roi_px, config.roi_px))
-    click.echo(f"model {model_dir.name} ({card.parameters:,} parameters, {card.input_size[0]} px) on {getattr(runner, 'description', type(runner).__name__)}", err=True)
-    fingerprint = _model_fingerprint(card)
+    opened = open_localizer(model_dir, settings, backend=backend, threads=threads, device=device, source=config_file or "options")
+    config = opened.config
+    click.echo(opened.description, err=True)
+    fingerprint = _model_fingerprint(opened.card)
     for vpath, out_path, ov in plan:
         dish_file = dishes[vpath]
         if dish_file is not None:
@@ -165,9 +155,9 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
             log.warning("%s: no --dish given and no %s; calibrated automatically: centre (%.1f, %.1f) px, radius %.1f px, quality %.2f",
                         vpath, _dish_beside(vpath).name, *dish_cal.center_px, dish_cal.radius_px, dish_cal.quality or 0)
         with progress_bar(vpath.name, None) as advance:
-            summary = localize_video(vpath, out_path, dish=dish_cal, runner=runner, config=config, start=start, stop=stop, resume=resume,
+            summary = localize_video(vpath, out_path, dish=dish_cal, runner=opened.runner, config=config, start=start, stop=stop, resume=resume,
                                      overlay=ov, debug_dir=debug_dir, debug_frames=dbg, model_name=str(model_dir),
-                                     model_fingerprint=fingerprint, progress=advance, batch_size=batch_size, roi_runner=roi_runner)
+                                     model_fingerprint=fingerprint, progress=advance, batch_size=batch_size, roi_runner=opened.roi_runner)
         if resume and summary.frames == 0:
             click.echo(f"{vpath.name}: nothing left to do; {out_path} holds every frame asked for", err=True)
             continue
