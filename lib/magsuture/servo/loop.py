@@ -50,6 +50,7 @@ reason is an ``/events`` row; Ctrl-C and exceptions are re-raised afterwards.
 from __future__ import annotations
 
 import contextlib
+import enum
 import inspect
 import json
 import logging
@@ -57,14 +58,14 @@ import math
 import tempfile
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from magsuture.control.controller import TipController, predict_pose
+from magsuture.control.controller import TipController
 from magsuture.control.planning import start_pose
 from magsuture.control.reference import Reference
 from magsuture.errors import ConfigError, DeviceError, interruption_name
@@ -77,12 +78,13 @@ from magsuture.servo.acquire import StartAcquisition
 from magsuture.servo.drivers import GuardedDriver
 from magsuture.servo.endmotion import StuckEndCheck
 from magsuture.servo.polarity import PolarityConfig, PolarityMonitor
-from magsuture.servo.safety import RECOVERABLE, STATUS_NAMES, SafetyConfig, SafetySupervisor, Status, Stop
-from magsuture.servo.sensors import (contain_in_needle, distrust_occluded_end, is_partial_view, missing, place_from_agreeing_end,
-                                     place_long_view)
+from magsuture.servo.safety import RECOVERABLE, STATUS_NAMES, Assessment, SafetyConfig, SafetySupervisor, Status, Stop
+from magsuture.servo.sensors import Measurement
 from magsuture.servo.stillness import StillnessCheck
+from magsuture.servo.track import Track
+from magsuture.servo.views import judge_view
 
-__all__ = ["STAGES", "LoopConfig", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
+__all__ = ["STAGES", "LoopConfig", "Phase", "ServoResult", "run_servo", "path_yaml_text", "rig_yaml_text"]
 
 log = logging.getLogger(__name__)
 
@@ -213,6 +215,27 @@ class _Clock:
         return nxt, skipped
 
 
+class Phase(enum.Enum):
+    """Where a run stands: ``ACQUIRE -> TRACK <-> HOLD``, and from any of them ``STOP``.
+
+    ACQUIRE
+        Before the path's clock starts: the coils off, the needle looked for near the path's
+        start pose (skipped when ``acquire_frames`` is 0).
+    TRACK
+        The path's clock runs; each trusted pose drives the controller.
+    HOLD
+        The localization was lost: the coils off, the path's clock stopped, the needle looked
+        for again near where the loop last put it (``recover_attempts`` times a run at most).
+    STOP
+        The coils are being zeroed; the reason is the log's last event.
+    """
+
+    ACQUIRE = "acquire"
+    TRACK = "track"
+    HOLD = "hold"
+    STOP = "stop"
+
+
 def run_servo(
     path: SuturePath,
     rig: Rig,
@@ -269,26 +292,365 @@ def run_servo(
     KeyboardInterrupt, Exception
         Re-raised after the coils were zeroed and the log closed.
     """
-    safety = safety or SafetyConfig()
-    loop = loop or LoopConfig()
-    polarity = polarity or PolarityConfig()
-    n = rig.n_coils
-    # A simulated amplifier in simulated time cannot hang, and a busy computer must not make it look hung.
-    inline = bool(getattr(driver, "simulated", False)) and not loop.realtime
-    guard = driver if isinstance(driver, GuardedDriver) else GuardedDriver(driver, safety.driver_timeout_s, inline=inline)
-    supervisor = SafetySupervisor(rig, safety)
-    monitor = PolarityMonitor(rig, polarity)
-    stillness = (StillnessCheck(rig, safety.still_window_s, safety.still_min_predicted_mm, safety.still_max_fraction,
-                                 safety.still_friction_margin)
-                 if safety.still_window_s is not None else None)
-    stuck_ends = (StuckEndCheck(safety.stuck_end_window_s, safety.stuck_end_min_predicted_mm, safety.stuck_end_max_fraction,
-                                safety.stuck_end_hold_mm, wrong_way=safety.stuck_end_wrong_way)
-                  if safety.stuck_end_window_s is not None else None)
-    reference = Reference(path)
-    half_mm = rig.needle_length_m * 1e3 / 2.0
-    acquisition = StartAcquisition(safety, *start_pose(path, 2.0 * half_mm)) if int(safety.acquire_frames) > 0 else None
-    measure = _measure_function(sensor)
-    occluders = [np.asarray(p, dtype=float) for p in occluders_mm or []]
+    run = _Run(path, rig, source=source, sensor=sensor, controller=controller, driver=driver, log_path=log_path,
+               safety=safety or SafetyConfig(), loop=loop or LoopConfig(), polarity=polarity or PolarityConfig(),
+               attrs=attrs, progress=progress, occluders_mm=occluders_mm)
+    return run.execute()
+
+
+class _Run:
+    """One run of the loop: its parts, its phase, and what it has logged so far (see :func:`run_servo`)."""
+
+    def __init__(self, path: SuturePath, rig: Rig, *, source: Any, sensor: Any, controller: TipController, driver: Any,
+                 log_path: Path | str, safety: SafetyConfig, loop: LoopConfig, polarity: PolarityConfig,
+                 attrs: Mapping[str, Any] | None, progress: Callable[[dict], None] | None,
+                 occluders_mm: list[np.ndarray] | None) -> None:
+        self.rig, self.source, self.controller = rig, source, controller
+        self.safety, self.loop, self.polarity, self.progress = safety, loop, polarity, progress
+        self.log_path = Path(log_path)
+        # A simulated amplifier in simulated time cannot hang, and a busy computer must not make it look hung.
+        inline = bool(getattr(driver, "simulated", False)) and not loop.realtime
+        self.guard = driver if isinstance(driver, GuardedDriver) else GuardedDriver(driver, safety.driver_timeout_s, inline=inline)
+        self.supervisor = SafetySupervisor(rig, safety)
+        stillness = (StillnessCheck(rig, safety.still_window_s, safety.still_min_predicted_mm, safety.still_max_fraction,
+                                    safety.still_friction_margin)
+                     if safety.still_window_s is not None else None)
+        self.stuck_ends = (StuckEndCheck(safety.stuck_end_window_s, safety.stuck_end_min_predicted_mm, safety.stuck_end_max_fraction,
+                                         safety.stuck_end_hold_mm, wrong_way=safety.stuck_end_wrong_way)
+                           if safety.stuck_end_window_s is not None else None)
+        self.track = Track(rig, self.supervisor, PolarityMonitor(rig, polarity), polarity, controller, self.stuck_ends, stillness)
+        self.reference = Reference(path)
+        self.half_mm = rig.needle_length_m * 1e3 / 2.0
+        self.acquisition = StartAcquisition(safety, *start_pose(path, 2.0 * self.half_mm)) if int(safety.acquire_frames) > 0 else None
+        self.measure = _measure_function(sensor)
+        self.occluders = [np.asarray(p, dtype=float) for p in occluders_mm or []]
+        self.writer = ServoLogWriter(log_path, stage_names=STAGES, status_names=STATUS_NAMES, n_coils=rig.n_coils,
+                                     attrs=_log_attrs(path, rig, source, sensor, controller, self.guard, safety, loop, polarity, attrs))
+        self.clock = _Clock(loop.period_s, loop.realtime)
+        n = rig.n_coils
+        self.zeros = np.zeros(n)
+        nan2 = np.full(2, np.nan)
+        self.last = {"ref": nan2, "meas_tip": nan2, "true_tip": nan2, "meas_center": nan2, "theta_meas": np.nan, "theta_true": np.nan}
+        self.stage_ms = np.zeros(len(STAGES), dtype=np.float32)
+        self.events: list[tuple[float, str]] = []
+        self.sums = {"true": 0.0, "n_true": 0, "meas": 0.0, "n_meas": 0}
+        self.counters = {"ticks": 0, "misses": 0}
+        self.phase = Phase.ACQUIRE if self.acquisition is not None else Phase.TRACK
+        self.holds = 0  # holds taken instead of a stop for a lost localization
+        self.held_s = 0.0  # loop time spent in finished holds
+        self.recovery: StartAcquisition | None = None  # while holding: the acquisition that looks for the needle again
+        self.hold_t0 = 0.0  # when the current hold began
+        self.unresponsive_holds = 0  # holds for a localization that did not move with the currents
+        self.t_path0: float | None = None if self.acquisition is not None else 0.0
+        self.t_prev: float | None = None
+        self.t = 0.0
+        self.k = 0
+        self.stage = "startup"
+
+    def event(self, code: Status, reason: str, at: float) -> None:
+        self.events.append((at, reason))
+        self.writer.event(t_s=at, tick=self.k, code=int(code), reason=reason)
+        (log.warning if code.is_fault or code == Status.ZEROING_FAILED else log.info)("servo t=%.3f s: %s", at, reason)
+
+    def execute(self) -> ServoResult:
+        """Start the driver, tick until a stop, then zero the coils and close everything, whatever happened."""
+        stop: Stop | None = None
+        pending: BaseException | None = None
+        try:
+            self.event(Status.STARTED, f"servo started: {len(self.reference.waypoints_mm)} waypoints, "
+                                       f"{self.reference.duration_s:.1f} s at {self.loop.rate_hz:g} Hz", 0.0)
+            stop = self._start_driver()
+            self.controller.reset()
+            self.clock = _Clock(self.loop.period_s, self.loop.realtime)
+            self.last_progress = time.monotonic()
+            self.last_progress_ticks = 0
+            self.end_t = self.reference.duration_s + self.loop.settle_s
+            while stop is None:
+                stop = self._tick()
+                if stop is None:
+                    self.k, _ = self.clock.next_tick(self.k)
+        except KeyboardInterrupt as exc:  # Ctrl-C, or any stop signal the CLI turned into one (errors.Interrupted)
+            name = interruption_name(exc)
+            stop = Stop(Status.INTERRUPTED, f"interrupted by {name}{' (Ctrl-C)' if name == 'SIGINT' else ''} during {self.stage}")
+            pending = exc
+        except Exception as exc:  # noqa: BLE001 - any failure must still zero the coils
+            stop = Stop(Status.EXCEPTION, f"{type(exc).__name__} during {self.stage}: {exc}")
+            pending = exc
+        finally:
+            if stop is None:  # e.g. SystemExit or GeneratorExit
+                stop = Stop(Status.EXCEPTION, f"loop left during {self.stage}")
+            self.phase = Phase.STOP
+            with _stop_signals_deferred():
+                at = self.clock.now(self.k) if self.loop.realtime else self.t
+                zeroed = _shutdown(self.guard, self.writer, stop, self.k, at, self.last, self.event, self.safety)
+            try:
+                self.source.close()
+            except Exception:  # noqa: BLE001 - closing a source must not mask the stop
+                log.exception("closing the frame source failed")
+        if pending is not None:
+            raise pending
+        return self._result(stop, zeroed)
+
+    def _start_driver(self) -> Stop | None:
+        """Open the driver and check that the coils read back zero before and after enabling it."""
+        guard = self.guard
+        try:
+            identity = guard.open()
+            stop = self.supervisor.check_startup_readback(guard.read_currents())
+            if stop is None:
+                guard.enable()
+                guard.set_currents(self.zeros)
+                stop = self.supervisor.check_startup_readback(guard.read_currents())
+        except DeviceError as exc:
+            stop = Stop(Status.STARTUP_CHECK_FAILED, f"driver start-up check failed: {exc}")
+        if stop is None:
+            self.event(Status.DRIVER_READY, f"driver ready: {identity}", 0.0)
+        return stop
+
+    def _tick(self) -> Stop | None:
+        """One tick: source, localize, control, driver, log (module docstring). A stop ends the run."""
+        t = self.t = self.clock.now(self.k)
+        tick_start = time.perf_counter()
+        self.stage = "source"
+        try:
+            frame = self.source.read(t)
+        except DeviceError as exc:
+            return Stop(Status.SOURCE_ENDED, f"frame source failed: {exc}")
+        if frame is None:
+            return Stop(Status.SOURCE_ENDED, "the frame source ended")
+        t1 = time.perf_counter()
+        self.stage = "localize"
+        stop, verdict, measurement, acquiring = self._localize(frame, t)
+        if stop is not None:
+            return stop
+        path_t = 0.0 if self.t_path0 is None else (self.hold_t0 if self.phase is Phase.HOLD else t) - self.t_path0
+        ref = self.reference(path_t)
+        self._note(frame, ref, verdict, measurement)
+        t2 = time.perf_counter()
+        if verdict is not None and verdict.stop is not None:
+            return verdict.stop
+        self.stage = "control"
+        status, currents, stop = self._control(verdict, ref, t)
+        if stop is not None:
+            return stop
+        t3 = time.perf_counter()
+        self.stage = "driver"
+        try:
+            self.guard.set_currents(currents)
+            read = self.guard.read_currents()
+        except DeviceError as exc:
+            return Stop(Status.DRIVER_ERROR, f"driver failed: {exc}")
+        readback_stop = self.supervisor.check_readback(currents, read)
+        t4 = time.perf_counter()
+        self.stage = "log"
+        self.track.remember(verdict, currents, t)
+        self.stage_ms[:4] = np.array([t1 - tick_start, t2 - t1, t3 - t2, t4 - t3], dtype=np.float32) * 1e3
+        self._log_tick(t, ref, currents, read, status, verdict, acquiring, missed=t4 - tick_start > self.loop.period_s)
+        self.stage_ms[4] = (time.perf_counter() - t4) * 1e3
+        if readback_stop is not None:
+            return readback_stop
+        self._report_progress(t, ref, status)
+        self.t_prev = t
+        return self._end_of_run(t)
+
+    def _localize(self, frame: Any, t: float) -> tuple[Stop | None, Assessment | None, Measurement, bool]:
+        """Look for the needle, judge the view, offer it to an acquisition or the supervisor, check polarity.
+
+        Returns a stop, the supervisor's verdict (None while acquiring or holding), the
+        measurement in the track's sense, and whether the tick is an acquisition's.
+        """
+        prediction = self.track.predict(t)
+        predicted = None if prediction is None else prediction.pose
+        # At the start, and in a hold, the needle is looked for with the coils off near where it should lie.
+        acquirer = self.acquisition if self.phase is Phase.ACQUIRE else self.recovery
+        expect = None
+        if acquirer is not None:
+            expect = acquirer.expectation
+        elif predicted is not None and self.safety.search_radius_mm is not None:
+            # Lines at twice the jump limit to the predicted axis are looked past (a crossing look-alike).
+            expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), self.safety.search_radius_mm,
+                                 min(90.0, 2.0 * self.safety.max_jump_deg))
+        measurement = self.track.in_track_sense(self.measure(frame, t, self.track.in_localizer_sense(expect)))
+        view = judge_view(measurement, t, safety=self.safety, needle_mm=2.0 * self.half_mm, occluders=self.occluders,
+                          acquirer=acquirer, prediction=prediction, stuck_ends=self.stuck_ends, track=self.track)
+        if view.end_held is not None:
+            self.event(Status.END_HELD, view.end_held, t)
+        measurement = view.measurement
+        acquiring = False
+        if acquirer is not None:
+            stop, measurement, acquiring = self._offer(acquirer, measurement, t)
+            if stop is not None:
+                return stop, None, measurement, acquiring
+        if acquiring:
+            return None, None, measurement, True
+        # A view that fixes the needle's place along its axis ends the partial-view carry, but
+        # only once the supervisor trusts it (a wrong tip-placed scrap is a rejected jump).
+        verdict = self.supervisor.assess(measurement, t, predicted, anchored=view.fixes_place)
+        if verdict.trusted and view.fixes_place:
+            self.track.blind_mm = 0.0
+        for code, why in verdict.events:
+            self.event(code, why, t)
+        if self.track.anchor is None and verdict.center_mm is not None and verdict.stop is None and not self.holds:
+            verdict, measurement, note = self.track.check_start(verdict, measurement, self.reference(0.0).position_mm, self.half_mm)
+            if note is not None:
+                self.event(Status.POLARITY_REVERSED, note, t)
+        verdict, measurement, note = self.track.check_motion(verdict, measurement, t)
+        if note is not None:
+            self.event(Status.POLARITY_REVERSED, note, t)
+        if self._hold_instead(verdict, predicted, t):
+            return None, None, measurement, True
+        return None, verdict, measurement, False
+
+    def _offer(self, acquirer: StartAcquisition, measurement: Measurement, t: float) -> tuple[Stop | None, Measurement, bool]:
+        """An acquisition's tick: a stop, the found needle (ACQUIRE or HOLD -> TRACK), or still looking."""
+        step = acquirer.offer(measurement, t)
+        if step.stop is not None:
+            return step.stop, measurement, False
+        if not step.done:
+            return None, measurement, True
+        if self.phase is Phase.ACQUIRE:
+            self.t_path0 = t
+            self.phase = Phase.TRACK
+            self.event(Status.NEEDLE_ACQUIRED, step.note, t)
+            return None, measurement, False
+        # The path goes on from where it stood; nothing judged before the hold carries over.
+        if abs(float(angle_difference(measurement.theta, acquirer.start_theta))) > math.pi / 2:
+            # The coils were off: the tip is where the track had it, whichever end the frame names so.
+            measurement = measurement.reversed()
+        self.t_path0 += t - self.hold_t0
+        self.held_s += t - self.hold_t0
+        self.recovery = None
+        self.phase = Phase.TRACK
+        self.track.regain()
+        self.event(Status.NEEDLE_REACQUIRED, f"{step.note}; the path goes on", t)
+        return None, measurement, False
+
+    def _hold_instead(self, verdict: Assessment, predicted: tuple[np.ndarray, float] | None, t: float) -> bool:
+        """TRACK -> HOLD instead of a stop for a lost localization, while holds are left: coils off, the needle looked for again."""
+        safety = self.safety
+        if (verdict.stop is None or verdict.stop.code not in RECOVERABLE or self.holds >= int(safety.recover_attempts)
+                or (predicted is None and self.track.anchor is None)):
+            return False
+        self.holds += 1
+        anchor = self.track.anchor
+        lost_at = predicted if predicted is not None else (anchor[0], anchor[1])
+        # A localization that did not move with the currents followed a look-alike, or the needle held
+        # by something the model does not know (the tissue: held-out C seed 4 at 103 s). With the coils
+        # off both are steady; the first such hold may take the view again, a later one does not.
+        unresponsive = verdict.stop.code == Status.LOCALIZATION_UNRESPONSIVE
+        look_alike = verdict.center_mm if unresponsive and self.unresponsive_holds and verdict.center_mm is not None else None
+        self.unresponsive_holds += int(unresponsive)
+        self.recovery = StartAcquisition(safety, np.asarray(lost_at[0], dtype=float), float(lost_at[1]), recovering=verdict.stop,
+                                         avoid_center_mm=look_alike, avoid_mm=safety.still_min_predicted_mm)
+        self.phase = Phase.HOLD
+        self.hold_t0 = t
+        c = self.recovery.start_center_mm
+        self.event(Status.HOLD_STARTED, (
+            f"hold {self.holds} of {int(safety.recover_attempts)} instead of a stop ({verdict.stop.reason}): coils zeroed, "
+            f"the path's clock stopped, the needle looked for within {safety.recover_radius_mm:g} mm of "
+            f"({c[0]:.1f}, {c[1]:.1f}) mm"), t)
+        self.track.lose()
+        return True
+
+    def _note(self, frame: Any, ref: Any, verdict: Assessment | None, measurement: Measurement) -> None:
+        """What this tick's log row shows: the reference, the true pose (simulation), the measured one."""
+        last = self.last
+        last["ref"] = ref.position_mm
+        true_center = getattr(frame, "true_center_mm", None)
+        if true_center is not None:
+            th_true = float(frame.true_theta)
+            last["true_tip"] = np.asarray(true_center) + self.half_mm * np.array([math.cos(th_true), math.sin(th_true)])
+            last["theta_true"] = th_true
+        # Logged in the track's polarity: a frame that named the other end the tip is logged turned.
+        shown = measurement.reversed() if verdict is not None and verdict.status == Status.FLIPPED else measurement
+        if shown.ok:
+            last["meas_center"] = np.asarray(shown.center_mm, dtype=float)
+            last["meas_tip"] = shown.tip_mm(2 * self.half_mm)
+            last["theta_meas"] = float(shown.theta)
+        else:
+            nan2 = np.full(2, np.nan)
+            last["meas_center"], last["meas_tip"], last["theta_meas"] = nan2, nan2, np.nan
+
+    def _control(self, verdict: Assessment | None, ref: Any, t: float) -> tuple[Status, np.ndarray, Stop | None]:
+        """The tick's status and currents: zero while acquiring, holding or before a first pose, else the controller's."""
+        if verdict is None:
+            # The coils stay off until the needle is found (at the start, or again in a hold).
+            return (Status.ACQUIRING if self.phase is not Phase.HOLD else Status.HOLDING), self.zeros, None
+        if verdict.center_mm is None:
+            return verdict.status, self.zeros, None  # nothing trusted yet: hold still until the first localization
+        status = verdict.status
+        dt = self.loop.period_s if self.t_prev is None else t - self.t_prev
+        out = self.controller.step(verdict.center_mm, verdict.theta, ref, dt)
+        stop = self.supervisor.check_tracking(float(np.linalg.norm(out.tip_error_mm))) or self.supervisor.check_command(out.currents_A)
+        if status == Status.OK and out.saturated:
+            status = Status.SATURATED
+        return status, out.currents_A, stop
+
+    def _log_tick(self, t: float, ref: Any, currents: np.ndarray, read: np.ndarray | None, status: Status,
+                  verdict: Assessment | None, acquiring: bool, *, missed: bool) -> None:
+        """The tick's ``/log`` row and the running sums of the summary."""
+        loop, last, n = self.loop, self.last, self.rig.n_coils
+        missed = missed or (loop.realtime and self.clock.now(self.k) - self.k * loop.period_s > loop.period_s)
+        self.writer.tick(
+            tick=self.k, t_s=t, tip_ref_mm=ref.position_mm, tip_measured_mm=last["meas_tip"], tip_true_mm=last["true_tip"],
+            center_measured_mm=last["meas_center"], theta_measured=last["theta_meas"], theta_true=last["theta_true"],
+            currents_cmd_A=currents, currents_read_A=np.full(n, np.nan) if read is None else read,
+            status=int(status), deadline_missed=bool(missed), stage_ms=self.stage_ms.copy(),
+        )
+        self.counters["ticks"] += 1
+        self.counters["misses"] += int(missed)
+        if not acquiring and np.all(np.isfinite(last["true_tip"])):
+            self.sums["true"] += float(np.sum((last["true_tip"] - ref.position_mm) ** 2))
+            self.sums["n_true"] += 1
+        if verdict is not None and verdict.trusted:
+            tip_trusted = self.controller.tip_of(verdict.center_mm, verdict.theta)
+            self.sums["meas"] += float(np.sum((tip_trusted - ref.position_mm) ** 2))
+            self.sums["n_meas"] += 1
+
+    def _report_progress(self, t: float, ref: Any, status: Status) -> None:
+        if self.progress is None or time.monotonic() - self.last_progress < self.loop.progress_interval_s:
+            return
+        now = time.monotonic()
+        last, sums, ticks = self.last, self.sums, self.counters["ticks"]
+        err_tip = last["true_tip"] if np.all(np.isfinite(last["true_tip"])) else last["meas_tip"]
+        key, nkey = ("true", "n_true") if sums["n_true"] else ("meas", "n_meas")
+        self.progress({
+            "t_s": t, "duration_s": self.end_t + (self.t_path0 or 0.0), "ticks": ticks, "status": STATUS_NAMES[int(status)],
+            "tip_error_mm": float(np.linalg.norm(err_tip - ref.position_mm)),
+            "tip_rms_mm": math.sqrt(sums[key] / sums[nkey]) if sums[nkey] else float("nan"),
+            "rate_hz": (ticks - self.last_progress_ticks) / (now - self.last_progress),
+        })
+        self.last_progress, self.last_progress_ticks = now, ticks
+
+    def _end_of_run(self, t: float) -> Stop | None:
+        """The normal ends: the path done (and settled), or the time limit."""
+        if self.t_path0 is not None and self.phase is not Phase.HOLD and t - self.t_path0 >= self.end_t:
+            return Stop(Status.END_OF_PATH, f"path done at t = {t:.2f} s (path started at {self.t_path0:.2f} s)")
+        if self.loop.max_seconds is not None and t >= self.loop.max_seconds:
+            return Stop(Status.TIME_LIMIT, f"time limit of {self.loop.max_seconds:g} s reached")
+        return None
+
+    def _result(self, stop: Stop, zeroed: bool) -> ServoResult:
+        sums, t = self.sums, self.t
+        return ServoResult(
+            code=stop.code,
+            reason=stop.reason,
+            ticks=self.counters["ticks"],
+            t_s=t,
+            log_path=self.log_path,
+            tip_rms_true_mm=math.sqrt(sums["true"] / sums["n_true"]) if sums["n_true"] else float("nan"),
+            tip_rms_measured_mm=math.sqrt(sums["meas"] / sums["n_meas"]) if sums["n_meas"] else float("nan"),
+            deadline_misses=self.counters["misses"],
+            zeroed=zeroed,
+            events=self.events,
+            holds=self.holds,
+            held_s=self.held_s + (t - self.hold_t0 if self.recovery is not None else 0.0),
+        )
+
+
+def _log_attrs(path: SuturePath, rig: Rig, source: Any, sensor: Any, controller: TipController, guard: GuardedDriver,
+               safety: SafetyConfig, loop: LoopConfig, polarity: PolarityConfig, attrs: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The log's root attributes: the rig, the path, the resolved configuration, the parts' names."""
     gains = {
         "controller": controller.config.to_dict(),
         "current_limit_A": controller.current_limit_A,
@@ -310,365 +672,7 @@ def run_servo(
         "environment": "none",
     }
     all_attrs.update(dict(attrs or {}))
-    writer = ServoLogWriter(log_path, stage_names=STAGES, status_names=STATUS_NAMES, attrs=all_attrs, n_coils=rig.n_coils)
-    clock = _Clock(loop.period_s, loop.realtime)
-
-    zeros = np.zeros(n)
-    nan2 = np.full(2, np.nan)
-    last = {"ref": nan2, "meas_tip": nan2, "true_tip": nan2, "meas_center": nan2, "theta_meas": np.nan, "theta_true": np.nan}
-    stage_ms = np.zeros(len(STAGES), dtype=np.float32)
-    events: list[tuple[float, str]] = []
-    sums = {"true": 0.0, "n_true": 0, "meas": 0.0, "n_meas": 0}
-    counters = {"ticks": 0, "misses": 0}
-    holds = 0  # holds taken instead of a stop for a lost localization
-    held_s = 0.0  # loop time spent in finished holds
-    recovery: StartAcquisition | None = None  # while holding: the acquisition that looks for the needle again
-    hold_t0 = 0.0  # when the current hold began
-    unresponsive_holds = 0  # holds for a localization that did not move with the currents
-    t = 0.0
-    k = 0
-    stop: Stop | None = None
-    pending: BaseException | None = None
-    stage = "startup"
-
-    def event(code: Status, reason: str, at: float) -> None:
-        events.append((at, reason))
-        writer.event(t_s=at, tick=k, code=int(code), reason=reason)
-        (log.warning if code.is_fault or code == Status.ZEROING_FAILED else log.info)("servo t=%.3f s: %s", at, reason)
-
-    try:
-        event(Status.STARTED, f"servo started: {len(reference.waypoints_mm)} waypoints, {reference.duration_s:.1f} s at {loop.rate_hz:g} Hz", 0.0)
-        try:
-            identity = guard.open()
-            stop = supervisor.check_startup_readback(guard.read_currents())
-            if stop is None:
-                guard.enable()
-                guard.set_currents(zeros)
-                stop = supervisor.check_startup_readback(guard.read_currents())
-        except DeviceError as exc:
-            stop = Stop(Status.STARTUP_CHECK_FAILED, f"driver start-up check failed: {exc}")
-        if stop is None:
-            event(Status.DRIVER_READY, f"driver ready: {identity}", 0.0)
-        controller.reset()
-        clock = _Clock(loop.period_s, loop.realtime)
-        pose_for_prediction: tuple[np.ndarray, float, np.ndarray, float] | None = None
-        trusted_before: tuple[np.ndarray, float, np.ndarray, float] | None = None
-        t_prev: float | None = None
-        last_progress = time.monotonic()
-        last_progress_ticks = 0
-        end_t = reference.duration_s + loop.settle_s
-        t_path0: float | None = None if acquisition is not None else 0.0
-        # The localizer names the track's tail its tip (the start prior or the polarity monitor said so):
-        # its frames are turned before anything else looks at them.
-        track_reversed = False
-        along_blind_mm = 0.0  # predicted travel along the axis since a view that fixed the needle's place on it
-        while stop is None:
-            t = clock.now(k)
-            tick_start = time.perf_counter()
-            stage = "source"
-            try:
-                frame = source.read(t)
-            except DeviceError as exc:
-                stop = Stop(Status.SOURCE_ENDED, f"frame source failed: {exc}")
-                break
-            if frame is None:
-                stop = Stop(Status.SOURCE_ENDED, "the frame source ended")
-                break
-            t1 = time.perf_counter()
-            stage = "localize"
-            predicted = None
-            slide_mm = 0.0  # the model's slide along the predicted axis since the pose it predicts from (signed)
-            if pose_for_prediction is not None:
-                c0, th0, i0, tp = pose_for_prediction
-                predicted = predict_pose(rig, c0, th0, i0, t - tp)
-                axis = np.array([math.cos(float(predicted[1])), math.sin(float(predicted[1]))])
-                slide_mm = float((np.asarray(predicted[0]) - c0) @ axis)
-            # At the start, and in a hold, the needle is looked for with the coils off near where it should lie.
-            acquirer = acquisition if t_path0 is None else recovery
-            expect = None
-            if acquirer is not None:
-                expect = acquirer.expectation
-            elif predicted is not None and safety.search_radius_mm is not None:
-                # Lines at twice the jump limit to the predicted axis are looked past (a crossing look-alike).
-                expect = Expectation(np.asarray(predicted[0], dtype=float), float(predicted[1]), safety.search_radius_mm,
-                                     min(90.0, 2.0 * safety.max_jump_deg))
-            if track_reversed and expect is not None:
-                # The localizer's heading is the loop's turned by 180 deg: tell it where to look in its own sense
-                # (a needle found in the frame itself takes the expectation's sense).
-                expect = replace(expect, theta=float(expect.theta) + math.pi, turned=True)
-            measurement = measure(frame, t, expect)
-            if track_reversed:
-                measurement = measurement.reversed()
-            slack = safety.partial_view_slack_mm
-            prior = acquirer.start_center_mm if acquirer is not None else (None if predicted is None else predicted[0])
-            if occluders and safety.occluder_tolerance_mm is not None and slack is not None:
-                # An unconfirmed end further off the prediction than a jump may go fixes nothing (a mask
-                # that stopped short of a hidden tail): a partial view, not a jump that may start a re-seed.
-                demoted = distrust_occluded_end(measurement, occluders, 2.0 * half_mm, tolerance_mm=safety.occluder_tolerance_mm,
-                                                prior_center_mm=prior, max_unconfirmed_off_mm=safety.max_jump_mm)
-                if demoted is not measurement:
-                    # Hidden at the tissue: more than a mask's shortfall missing, the place along the axis is unknown.
-                    measurement, slack = demoted, min(slack, safety.occluder_tolerance_mm)
-            if slack is not None and prior is not None:
-                # Longer than the needle: something in line with one end; the end where the prior puts one is the needle's.
-                measurement = place_long_view(measurement, prior, 2.0 * half_mm)
-                if safety.end_match_mm is not None:
-                    # Shorter: an end where the prior puts one is that end (the tail of a needle whose tip fades).
-                    measurement = place_from_agreeing_end(measurement, prior, 2.0 * half_mm, slack_mm=slack, tolerance_mm=safety.end_match_mm)
-            if stuck_ends is not None:
-                if predicted is None or acquirer is not None:
-                    stuck_ends.reset()
-                else:
-                    stuck_ends.advance(slide_mm)
-                    judged, found = stuck_ends.judge(t, measurement, predicted[0], float(predicted[1]))
-                    if judged is not measurement:
-                        # The view's end is an edge over the needle: only the visible part is known to be needle.
-                        measurement, slack = judged, (None if slack is None else 0.0)
-                    if found is not None:
-                        event(Status.END_HELD, found, t)
-            partial = slack is not None and is_partial_view(measurement, 2.0 * half_mm, slack_mm=slack)
-            if partial:
-                if acquirer is not None and acquirer.recovering is not None:
-                    # In a hold the prior is the estimate the loop lost the needle with: a view placed from it
-                    # would find the needle again where the estimate already was (held-out D seed 6 at 26 s).
-                    measurement = missing("only part of the needle seen: in a hold its place along the axis is unknown")
-                elif acquirer is not None:
-                    # At the start the prior is where the needle physically lies (coils off, placed there).
-                    measurement = contain_in_needle(measurement, acquirer.start_center_mm, 2.0 * half_mm, slack_mm=slack)
-                elif predicted is not None:
-                    # While tracking the prior is the model's prediction, and a view placed from it cannot
-                    # contradict it along the axis: the model may carry it only max_carry_mm.
-                    along_blind_mm += abs(slide_mm)
-                    carry = safety.carry_limit_mm
-                    if carry is None or along_blind_mm <= carry:
-                        measurement = contain_in_needle(measurement, predicted[0], 2.0 * half_mm, slack_mm=slack)
-                    else:
-                        measurement = missing(f"only part of the needle seen while the model moved it {along_blind_mm:.2f} mm "
-                                              f"along its axis (limit {carry:g} mm): its place along the axis is unknown")
-                else:
-                    measurement = missing("only part of the needle seen, and no prediction to place it from")
-            # A view that fixes the needle's place along its axis ends the partial-view carry, but
-            # only once the supervisor trusts it (a wrong tip-placed scrap is a rejected jump).
-            fixes_place = measurement.ok and not partial
-            acquiring = False
-            if acquirer is not None:
-                step = acquirer.offer(measurement, t)
-                if step.stop is not None:
-                    stop = step.stop
-                    break
-                if step.done and t_path0 is None:
-                    t_path0 = t
-                    event(Status.NEEDLE_ACQUIRED, step.note, t)
-                elif step.done:
-                    # The path goes on from where it stood; nothing judged before the hold carries over.
-                    if abs(float(angle_difference(measurement.theta, acquirer.start_theta))) > math.pi / 2:
-                        # The coils were off: the tip is where the track had it, whichever end the frame names so.
-                        measurement = measurement.reversed()
-                    t_path0 += t - hold_t0
-                    held_s += t - hold_t0
-                    recovery = None
-                    supervisor.restart()
-                    along_blind_mm = 0.0
-                    if stillness:
-                        stillness.reset()
-                    event(Status.NEEDLE_REACQUIRED, f"{step.note}; the path goes on", t)
-                else:
-                    acquiring = True
-            verdict = supervisor.assess(measurement, t, predicted, anchored=fixes_place) if not acquiring else None
-            if verdict is not None and verdict.trusted and fixes_place:
-                along_blind_mm = 0.0
-            for code, why in verdict.events if verdict is not None else ():
-                event(code, why, t)
-            if verdict is not None and pose_for_prediction is None and verdict.center_mm is not None and verdict.stop is None and not holds:
-                if monitor.start_reversed(verdict.center_mm, float(verdict.theta), reference(0.0).position_mm, half_mm):
-                    verdict = verdict.turned()
-                    supervisor.turn_track()
-                    if stuck_ends is not None:
-                        stuck_ends.reset()
-                    measurement = measurement.reversed()
-                    track_reversed = not track_reversed
-                    event(Status.POLARITY_REVERSED, "at start: the localizer's tail is nearer the path's start than its tip; "
-                          "heading turned by 180 deg (the path starts at the tip)", t)
-            still_stop = None
-            if stillness and verdict is not None and verdict.stop is None and verdict.center_mm is not None:
-                # Every tick adds the motion its currents cause; only trusted ones are judged.
-                seen = (verdict.center_mm, float(verdict.theta)) if verdict.trusted else None
-                still_stop = stillness.update(t, pose_for_prediction, seen)
-            if verdict is not None and trusted_before is not None and verdict.stop is None and verdict.trusted:
-                # Only between two trusted ticks: a coasted pose is the model's own guess.
-                c0, th0, i0, tp = trusted_before
-                evidence = monitor.update((c0, th0), i0, t - tp, (verdict.center_mm, float(verdict.theta)))
-                if still_stop is not None:
-                    verdict = replace(verdict, stop=still_stop)
-                elif evidence.unresponsive:
-                    verdict = replace(verdict, stop=Stop(
-                        Status.LOCALIZATION_UNRESPONSIVE,
-                        f"the localized pose does not move with the currents (evidence {evidence.static_total:.0f} >= "
-                        f"{polarity.static_threshold:g}): the localizer follows something that is not the needle"))
-                elif evidence.reverse:
-                    verdict = verdict.turned()
-                    supervisor.turn_track()
-                    if stuck_ends is not None:
-                        stuck_ends.reset()
-                    measurement = measurement.reversed()
-                    track_reversed = not track_reversed
-                    # The old integral was built on the wrong end; keep the slew state (no current step).
-                    controller.reset(controller.last_currents_A)
-                    if stillness:
-                        stillness.update(t, None, (verdict.center_mm, float(verdict.theta)))
-                    event(Status.POLARITY_REVERSED,
-                          f"tip and tail swapped: the needle moved against the currents' prediction "
-                          f"(evidence {-polarity.threshold:g} reached); heading turned by 180 deg", t)
-            elif still_stop is not None:
-                verdict = replace(verdict, stop=still_stop)
-            if (verdict is not None and verdict.stop is not None and verdict.stop.code in RECOVERABLE
-                    and holds < int(safety.recover_attempts) and (predicted is not None or pose_for_prediction is not None)):
-                # Hold instead of stopping: coils off now, the needle looked for again where the loop last put it.
-                holds += 1
-                lost_at = predicted if predicted is not None else (pose_for_prediction[0], pose_for_prediction[1])
-                # A localization that did not move with the currents followed a look-alike, or the needle held
-                # by something the model does not know (the tissue: held-out C seed 4 at 103 s). With the coils
-                # off both are steady; the first such hold may take the view again, a later one does not.
-                unresponsive = verdict.stop.code == Status.LOCALIZATION_UNRESPONSIVE
-                look_alike = verdict.center_mm if unresponsive and unresponsive_holds and verdict.center_mm is not None else None
-                unresponsive_holds += int(unresponsive)
-                recovery = StartAcquisition(safety, np.asarray(lost_at[0], dtype=float), float(lost_at[1]), recovering=verdict.stop,
-                                            avoid_center_mm=look_alike, avoid_mm=safety.still_min_predicted_mm)
-                hold_t0 = t
-                c = recovery.start_center_mm
-                event(Status.HOLD_STARTED, (
-                    f"hold {holds} of {int(safety.recover_attempts)} instead of a stop ({verdict.stop.reason}): coils zeroed, "
-                    f"the path's clock stopped, the needle looked for within {safety.recover_radius_mm:g} mm of "
-                    f"({c[0]:.1f}, {c[1]:.1f}) mm"), t)
-                pose_for_prediction, trusted_before, verdict, acquiring = None, None, None, True
-                controller.reset()
-                monitor.restart()
-                if stuck_ends is not None:
-                    stuck_ends.reset()
-            path_t = 0.0 if t_path0 is None else (hold_t0 if recovery is not None else t) - t_path0
-            ref = reference(path_t)
-            last["ref"] = ref.position_mm
-            true_center = getattr(frame, "true_center_mm", None)
-            if true_center is not None:
-                th_true = float(frame.true_theta)
-                last["true_tip"] = np.asarray(true_center) + half_mm * np.array([math.cos(th_true), math.sin(th_true)])
-                last["theta_true"] = th_true
-            # Logged in the track's polarity: a frame that named the other end the tip is logged turned.
-            shown = measurement.reversed() if verdict is not None and verdict.status == Status.FLIPPED else measurement
-            if shown.ok:
-                last["meas_center"] = np.asarray(shown.center_mm, dtype=float)
-                last["meas_tip"] = shown.tip_mm(2 * half_mm)
-                last["theta_meas"] = float(shown.theta)
-            else:
-                last["meas_center"], last["meas_tip"], last["theta_meas"] = nan2, nan2, np.nan
-            t2 = time.perf_counter()
-            if verdict is not None and verdict.stop is not None:
-                stop = verdict.stop
-                break
-            stage = "control"
-            if verdict is None:
-                status = Status.ACQUIRING if recovery is None else Status.HOLDING
-                currents = zeros  # the coils stay off until the needle is found (at the start, or again in a hold)
-            elif verdict.center_mm is None:
-                status = verdict.status
-                currents = zeros  # nothing trusted yet: hold still until the first localization
-            else:
-                status = verdict.status
-                dt = loop.period_s if t_prev is None else t - t_prev
-                out = controller.step(verdict.center_mm, verdict.theta, ref, dt)
-                currents = out.currents_A
-                stop = supervisor.check_tracking(float(np.linalg.norm(out.tip_error_mm))) or supervisor.check_command(currents)
-                if stop is not None:
-                    break
-                if status == Status.OK and out.saturated:
-                    status = Status.SATURATED
-            t3 = time.perf_counter()
-            stage = "driver"
-            try:
-                guard.set_currents(currents)
-                read = guard.read_currents()
-            except DeviceError as exc:
-                stop = Stop(Status.DRIVER_ERROR, f"driver failed: {exc}")
-                break
-            readback_stop = supervisor.check_readback(currents, read)
-            t4 = time.perf_counter()
-            stage = "log"
-            if verdict is not None and verdict.center_mm is not None:
-                pose_for_prediction = (verdict.center_mm, float(verdict.theta), currents.copy(), t)
-            trusted_before = pose_for_prediction if verdict is not None and verdict.trusted else None
-            elapsed = t4 - tick_start
-            missed = elapsed > loop.period_s or (loop.realtime and clock.now(k) - k * loop.period_s > loop.period_s)
-            stage_ms[:4] = np.array([t1 - tick_start, t2 - t1, t3 - t2, t4 - t3], dtype=np.float32) * 1e3
-            writer.tick(
-                tick=k, t_s=t, tip_ref_mm=ref.position_mm, tip_measured_mm=last["meas_tip"], tip_true_mm=last["true_tip"],
-                center_measured_mm=last["meas_center"], theta_measured=last["theta_meas"], theta_true=last["theta_true"],
-                currents_cmd_A=currents, currents_read_A=np.full(n, np.nan) if read is None else read,
-                status=int(status), deadline_missed=bool(missed), stage_ms=stage_ms.copy(),
-            )
-            stage_ms[4] = (time.perf_counter() - t4) * 1e3
-            counters["ticks"] += 1
-            counters["misses"] += int(missed)
-            if not acquiring and np.all(np.isfinite(last["true_tip"])):
-                sums["true"] += float(np.sum((last["true_tip"] - ref.position_mm) ** 2))
-                sums["n_true"] += 1
-            if verdict is not None and verdict.trusted:
-                tip_trusted = controller.tip_of(verdict.center_mm, verdict.theta)
-                sums["meas"] += float(np.sum((tip_trusted - ref.position_mm) ** 2))
-                sums["n_meas"] += 1
-            if readback_stop is not None:
-                stop = readback_stop
-                break
-            if progress is not None and time.monotonic() - last_progress >= loop.progress_interval_s:
-                now = time.monotonic()
-                err_tip = last["true_tip"] if np.all(np.isfinite(last["true_tip"])) else last["meas_tip"]
-                key, nkey = ("true", "n_true") if sums["n_true"] else ("meas", "n_meas")
-                progress({
-                    "t_s": t, "duration_s": end_t + (t_path0 or 0.0), "ticks": counters["ticks"], "status": STATUS_NAMES[int(status)],
-                    "tip_error_mm": float(np.linalg.norm(err_tip - ref.position_mm)),
-                    "tip_rms_mm": math.sqrt(sums[key] / sums[nkey]) if sums[nkey] else float("nan"),
-                    "rate_hz": (counters["ticks"] - last_progress_ticks) / (now - last_progress),
-                })
-                last_progress, last_progress_ticks = now, counters["ticks"]
-            t_prev = t
-            if t_path0 is not None and recovery is None and t - t_path0 >= end_t:
-                stop = Stop(Status.END_OF_PATH, f"path done at t = {t:.2f} s (path started at {t_path0:.2f} s)")
-                break
-            if loop.max_seconds is not None and t >= loop.max_seconds:
-                stop = Stop(Status.TIME_LIMIT, f"time limit of {loop.max_seconds:g} s reached")
-                break
-            k, _ = clock.next_tick(k)
-    except KeyboardInterrupt as exc:  # Ctrl-C, or any stop signal the CLI turned into one (errors.Interrupted)
-        name = interruption_name(exc)
-        stop = Stop(Status.INTERRUPTED, f"interrupted by {name}{' (Ctrl-C)' if name == 'SIGINT' else ''} during {stage}")
-        pending = exc
-    except Exception as exc:  # noqa: BLE001 - any failure must still zero the coils
-        stop = Stop(Status.EXCEPTION, f"{type(exc).__name__} during {stage}: {exc}")
-        pending = exc
-    finally:
-        if stop is None:  # e.g. SystemExit or GeneratorExit
-            stop = Stop(Status.EXCEPTION, f"loop left during {stage}")
-        with _stop_signals_deferred():
-            zeroed = _shutdown(guard, writer, stop, k, clock.now(k) if loop.realtime else t, last, event, safety)
-        try:
-            source.close()
-        except Exception:  # noqa: BLE001 - closing a source must not mask the stop
-            log.exception("closing the frame source failed")
-    if pending is not None:
-        raise pending
-    return ServoResult(
-        code=stop.code,
-        reason=stop.reason,
-        ticks=counters["ticks"],
-        t_s=t,
-        log_path=Path(log_path),
-        tip_rms_true_mm=math.sqrt(sums["true"] / sums["n_true"]) if sums["n_true"] else float("nan"),
-        tip_rms_measured_mm=math.sqrt(sums["meas"] / sums["n_meas"]) if sums["n_meas"] else float("nan"),
-        deadline_misses=counters["misses"],
-        zeroed=zeroed,
-        events=events,
-        holds=holds,
-        held_s=held_s + (t - hold_t0 if recovery is not None else 0.0),
-    )
+    return all_attrs
 
 
 def _measure_function(sensor: Any) -> Callable[[Any, float, Expectation | None], Any]:
