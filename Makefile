@@ -62,7 +62,7 @@ $(MODEL)/model.yaml: $(DATA)/sim-train-$(TRAIN_SIZE).h5
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 1e-3 --max-steps $(MODEL_STEPS_2) --resume --amp --mask-bce-weight 1
 	$(MSX) train $< --out $(MODEL) $(TRAIN_ARGS) --lr 3e-4 --max-steps $(MODEL_STEPS_3) --resume --amp --mask-bce-weight 1
 
-# The tip/tail network shipped in the package (magsuture.localize.polarity): patches at the labelled ends
+# The tip/tail network shipped in the package (magsuture.localize.rescue.polarity): patches at the labelled ends
 # of the training videos only (never an eval or held-out clip), 3,000 Adam steps, seeds fixed.
 ENDNET := lib/magsuture/data/endnet.npz
 endnet: $(DATA)/sim-train/manifest.yaml ## Train the tip/tail network shipped in the package (~6 min on one core)

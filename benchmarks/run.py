@@ -469,7 +469,7 @@ def _int8_variant(ctx: Context, name: str, size: int) -> tuple[str, Stats, str]:
     from onnxruntime.quantization import CalibrationDataReader, QuantFormat, QuantType, quantize_static
 
     from magsuture.formats.labels import read_labels
-    from magsuture.localize.preprocess import Preprocessor
+    from magsuture.localize.paper.preprocess import Preprocessor
     from magsuture.nn.export import OnnxRunner, _onnx_for
     from magsuture.video import VideoFileSource
 
@@ -715,11 +715,11 @@ def noisy_mask(rng: np.random.Generator, n_points: int, size: int = 512) -> np.n
 
 def section_postprocess(ctx: Context) -> dict:
     from magsuture.geometry import DishCalibration, NEEDLE_DIAMETER_MM
-    from magsuture.localize.clusters import cluster_mask, n_min_from_width
+    from magsuture.localize.paper.clusters import cluster_mask, n_min_from_width
     from magsuture.localize.config import LocalizerConfig
     from magsuture.localize.pipeline import analyse_mask
-    from magsuture.localize.preprocess import NetGeometry
-    from magsuture.localize.ransac import fit_line_ransac
+    from magsuture.localize.paper.preprocess import NetGeometry
+    from magsuture.localize.paper.ransac import fit_line_ransac
 
     config = LocalizerConfig()
     dish = DishCalibration(center_px=(639.5, 511.5), radius_px=500.0, image_size=FRAME_SIZE)
@@ -782,7 +782,7 @@ def _endnet_rows(ctx: Context, rng: np.random.Generator) -> dict:
     """The tip/tail call on a frame: two end patches and EndNet in numpy, against the same net in torch."""
     import torch
 
-    from magsuture.localize.polarity import PATCH_COLS, call_tip, end_patch, endnet_logits, load_endnet
+    from magsuture.localize.rescue.polarity import PATCH_COLS, call_tip, end_patch, endnet_logits, load_endnet
     from magsuture.nn.endnet import EndNet
 
     weights = load_endnet()

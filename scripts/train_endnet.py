@@ -15,7 +15,7 @@ import torch
 
 from magsuture.formats.common import atomic_path
 from magsuture.formats.labels import read_labels
-from magsuture.localize.polarity import labelled_end_patches
+from magsuture.localize.rescue.polarity import labelled_end_patches
 from magsuture.nn.endnet import train_endnet
 from magsuture.video import VideoFileSource
 
@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     net = train_endnet(x, y, steps=args.steps, seed=args.seed,
                        progress=lambda s, l: print(f"step {s}: loss {l:.3f}", file=sys.stderr))
     with atomic_path(args.out) as tmp, open(tmp, "wb") as f:  # never a half-written file under the shipped name
-        # Arrays, read without torch (magsuture.localize.polarity.load_endnet).
+        # Arrays, read without torch (magsuture.localize.rescue.polarity.load_endnet).
         np.savez(f, **{k: v.detach().numpy() for k, v in net.state_dict().items()})
     print(f"wrote {args.out} ({len(y)} patches: {np.mean(y == 1):.2f} tips, {np.mean(y == 0):.2f} tails, {np.mean(y == 0.5):.2f} no end)")
     return 0

@@ -9,7 +9,7 @@ from magsuture.build_dataset import BuildConfig, build_dataset, frame_stride
 from magsuture.errors import InputError
 from magsuture.formats.dataset import DatasetReader
 from magsuture.formats.labels import read_labels, write_labels
-from magsuture.localize.preprocess import NetGeometry
+from magsuture.localize.paper.preprocess import NetGeometry
 from magsuture.masks import label_bits, needle_mask
 from magsuture.sim.render import SceneRenderer
 from magsuture.sim.scene import sample_scene
@@ -124,7 +124,7 @@ def test_cli_preview_and_size_check(tmp_path, clip, capsys):
 
 def test_each_sample_holds_its_own_frame(tmp_path, clip):
     """Image, mask and frame index of every sample belong together (the pre-processing of that frame)."""
-    from magsuture.localize.preprocess import Preprocessor
+    from magsuture.localize.paper.preprocess import Preprocessor
     from magsuture.video import VideoFileSource
 
     build_dataset([clip.labels], tmp_path / "d.h5", BuildConfig(size=64, fps=None))

@@ -11,7 +11,7 @@ import pytest
 
 from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
 from magsuture.localize import LocalizerConfig, NetGeometry
-from magsuture.localize.bar_search import search_bar, search_line
+from magsuture.localize.rescue.bar_search import search_bar, search_line
 from magsuture.localize.expectation import Expectation
 from magsuture.localize.pipeline import Localizer
 from magsuture.localize.result import Status

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from sklearn.cluster import DBSCAN
 
 from magsuture.errors import InputError
-from magsuture.localize.clusters import cluster_mask, cluster_points, n_min_from_width
+from magsuture.localize.paper.clusters import cluster_mask, cluster_points, n_min_from_width
 
 
 def core_partition(clusters, core: set) -> set:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from magsuture.geometry import DishCalibration, direction_bits, needle_endpoints
-from magsuture.localize.correction import CenterBasis, correct_pose
+from magsuture.localize.paper.correction import CenterBasis, correct_pose
 
 L = 23.5
 

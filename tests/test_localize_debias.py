@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magsuture.errors import InputError
-from magsuture.localize.debias import BiasMap
+from magsuture.localize.paper.debias import BiasMap
 
 
 def test_moving_average_closed_form_and_removal_after_three_frames():

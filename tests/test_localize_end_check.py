@@ -10,8 +10,8 @@ import pytest
 
 from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, direction_bits, needle_endpoints
 from magsuture.localize import LocalizerConfig, NetGeometry, analyse_mask
-from magsuture.localize.correction import CenterBasis, correct_pose
-from magsuture.localize.end_check import doubtful_ends, end_evidence
+from magsuture.localize.paper.correction import CenterBasis, correct_pose
+from magsuture.localize.rescue.end_check import doubtful_ends, end_evidence
 
 DISH = DishCalibration((640.0, 512.0), 500.0)  # 11.8 px/mm, the simulator's camera
 PPM = DISH.px_per_mm

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, DishCalibration, needle_endpoints
-from magsuture.localize.end_trace import trace_end, trace_ends
+from magsuture.localize.rescue.end_trace import trace_end, trace_ends
 
 DISH = DishCalibration((640.0, 512.0), 500.0)  # 11.8 px/mm, the simulator's camera
 PPM = DISH.px_per_mm
@@ -151,7 +151,7 @@ def bevelled_scene(center_mm, theta, bevel_mm=1.8, thread_mm=0.0, background=(15
 
 
 def test_the_bevel_is_followed_to_the_point_at_the_tip_only():
-    from magsuture.localize.end_trace import extend_tip, trace_taper
+    from magsuture.localize.rescue.end_trace import extend_tip, trace_taper
 
     theta = math.radians(15.0)
     img, tip, tail = bevelled_scene([0.0, 0.0], theta, thread_mm=10.0)
@@ -169,7 +169,7 @@ def test_the_bevel_is_followed_to_the_point_at_the_tip_only():
 
 
 def test_a_thread_is_cut_from_the_tail_and_the_needle_is_left_alone():
-    from magsuture.localize.end_trace import cut_thread_tail
+    from magsuture.localize.rescue.end_trace import cut_thread_tail
 
     theta = math.radians(-25.0)
     img, tip, tail = scene([1.0, -2.0], theta, thread_mm=10.0, thread_width_mm=0.45 * W)
@@ -189,7 +189,7 @@ def test_a_thread_is_cut_from_the_tail_and_the_needle_is_left_alone():
 @settings(max_examples=20, deadline=None)
 @given(theta=st.floats(-math.pi, math.pi), on_thread_mm=st.floats(1.0, 6.0))
 def test_the_cut_tail_lies_at_the_needles_tail(theta, on_thread_mm):
-    from magsuture.localize.end_trace import cut_thread_tail
+    from magsuture.localize.rescue.end_trace import cut_thread_tail
 
     img, tip, tail = scene([0.0, 1.0], theta, thread_mm=8.0, thread_width_mm=0.45 * W)
     d = (tip - tail) / np.linalg.norm(tip - tail)
@@ -302,8 +302,8 @@ def test_a_turned_expectation_still_cuts_the_thread_from_the_physical_tail():
 def test_nothing_is_cut_from_a_faint_needle_under_blood():
     # Under a film of blood the needle's axis differs from the blood by ~25 and its colour wanders
     # along it by half that: the look cannot tell a thread from the needle's own tail there.
-    from magsuture.localize.end_trace import THREAD_CUT_MIN_CONTRAST, cut_thread_tail, own_look_start
-    from magsuture.localize.sampling import sample_colours
+    from magsuture.localize.rescue.end_trace import THREAD_CUT_MIN_CONTRAST, cut_thread_tail, own_look_start
+    from magsuture.localize.rescue.sampling import sample_colours
 
     theta = math.radians(8.0)
     img = np.empty((1024, 1280, 3), np.uint8)
@@ -328,7 +328,7 @@ def test_nothing_is_cut_from_a_faint_needle_under_blood():
 def test_a_needle_wide_dark_stretch_at_the_tail_is_the_needle_not_a_thread():
     # A thicker film of blood over the tail's last 4 mm darkens the needle there, as wide as the
     # needle: as unlike its lit middle as a dark thread, but no thread (those are 0.2-0.45 mm wide).
-    from magsuture.localize.end_trace import cut_thread_tail
+    from magsuture.localize.rescue.end_trace import cut_thread_tail
 
     theta = math.radians(-12.0)
     img = np.empty((1024, 1280, 3), np.uint8)
@@ -354,7 +354,7 @@ def test_a_highlight_at_the_tail_is_not_cut_as_thread():
     # Under blood only the needle's crest shows, a narrow line; where the ring light catches it near
     # the tail it is lighter than along the rest. Narrow and unlike the middle, but lighter than the
     # needle's specular axis: a highlight on the needle (dyed threads are darker).
-    from magsuture.localize.end_trace import cut_thread_tail
+    from magsuture.localize.rescue.end_trace import cut_thread_tail
 
     theta = math.radians(3.0)
     img = np.empty((1024, 1280, 3), np.uint8)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from magsuture.errors import InputError
-from magsuture.localize.needle_points import extreme_points_along, grow_needle_points, max_distance
+from magsuture.localize.paper.needle_points import extreme_points_along, grow_needle_points, max_distance
 
 
 def segment(u0: float, u1: float, v: float = 50.0, width: int = 4) -> np.ndarray:

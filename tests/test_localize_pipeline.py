@@ -457,7 +457,7 @@ def test_the_overlay_names_the_end_endnet_takes_for_the_tip():
 
     from magsuture.localize import LocalizationResult
     from magsuture.localize.overlay import _end_call_line, draw_overlay
-    from magsuture.localize.polarity import EndCall
+    from magsuture.localize.rescue.polarity import EndCall
 
     agree, disagree = SimpleNamespace(end_call=EndCall(np.array([-3.0, 2.0]))), SimpleNamespace(end_call=EndCall(np.array([1.0, 0.0])))
     assert "red end" in _end_call_line(agree) and "p 0.99" in _end_call_line(agree)

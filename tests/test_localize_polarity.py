@@ -12,8 +12,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from magsuture.geometry import NEEDLE_DIAMETER_MM, DishCalibration, direction_bits
-from magsuture.localize.correction import bits_reverse, correct_pose
-from magsuture.localize.polarity import (
+from magsuture.localize.paper.correction import bits_reverse, correct_pose
+from magsuture.localize.rescue.polarity import (
     PATCH_COLS,
     PATCH_ROWS,
     ENDNET_PATH,

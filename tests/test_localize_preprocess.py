@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from magsuture.errors import InputError
 from magsuture.geometry import DishCalibration
-from magsuture.localize.preprocess import IMAGENET_MEAN, IMAGENET_STD, NetGeometry, Preprocessor, default_crop_px
+from magsuture.localize.paper.preprocess import IMAGENET_MEAN, IMAGENET_STD, NetGeometry, Preprocessor, default_crop_px
 
 
 def reference(frame: np.ndarray, geometry: NetGeometry) -> tuple[np.ndarray, np.ndarray]:

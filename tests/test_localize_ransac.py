@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from magsuture.errors import InputError
-from magsuture.localize.ransac import fit_line_lsq, fit_line_ransac
+from magsuture.localize.paper.ransac import fit_line_lsq, fit_line_ransac
 
 
 def planted(seed: int, n: int = 300, outlier_fraction: float = 0.3, angle: float = 0.7):

@@ -10,7 +10,7 @@ import pytest
 from magsuture.errors import ConfigError
 from magsuture.geometry import DishCalibration, angle_difference
 from magsuture.localize.result import PoseEstimate, Status, TrackStatus
-from magsuture.localize.tracking import PoseKalman, Tracker, TrackerConfig
+from magsuture.localize.paper.tracking import PoseKalman, Tracker, TrackerConfig
 
 DISH = DishCalibration((640.0, 512.0), 512.0)
 L = 23.5

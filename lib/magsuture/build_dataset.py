@@ -23,7 +23,7 @@ from magsuture.errors import ConfigError, InputError
 from magsuture.formats.common import atomic_path
 from magsuture.formats.dataset import DatasetWriter
 from magsuture.formats.labels import CATEGORIES, VideoLabels, read_labels
-from magsuture.localize.preprocess import Preprocessor
+from magsuture.localize.paper.preprocess import Preprocessor
 from magsuture.masks import label_bits, needle_mask, uncertain_mask_frames
 from magsuture.video import VideoFileSource
 

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM, direction_bits, needle_endpoints
-from magsuture.localize.preprocess import NetGeometry
+from magsuture.localize.paper.preprocess import NetGeometry
 
 if TYPE_CHECKING:
     from magsuture.formats.labels import VideoLabels

@@ -1,7 +1,7 @@
 """How a network input is normalised: RGB in [0, 1], then the ImageNet statistics (paper Sec. III-B).
 
 The one place both sides take it from: the pre-processing of a camera frame
-(:mod:`magsuture.localize.preprocess`, numpy) and the network and its training
+(:mod:`magsuture.localize.paper.preprocess`, numpy) and the network and its training
 (:mod:`magsuture.nn`, torch), so that neither imports the other for it.
 """
 

@@ -11,12 +11,12 @@ from typing import Any
 from magsuture.errors import ConfigError
 from magsuture.formats.common import reject_unknown_keys, typed_options
 from magsuture.geometry import NEEDLE_DIAMETER_MM, NEEDLE_LENGTH_MM
-from magsuture.localize.bar_search import DEFAULT_LINE_FRACTION
-from magsuture.localize.clusters import DEFAULT_EPS, DEFAULT_MIN_SAMPLES
-from magsuture.localize.debias import DEFAULT_ALPHA, DEFAULT_THRESHOLD
-from magsuture.localize.needle_points import DEFAULT_LENGTH_FACTOR
-from magsuture.localize.preprocess import DEFAULT_CROP_MARGIN
-from magsuture.localize.tracking import TrackerConfig
+from magsuture.localize.rescue.bar_search import DEFAULT_LINE_FRACTION
+from magsuture.localize.paper.clusters import DEFAULT_EPS, DEFAULT_MIN_SAMPLES
+from magsuture.localize.paper.debias import DEFAULT_ALPHA, DEFAULT_THRESHOLD
+from magsuture.localize.paper.needle_points import DEFAULT_LENGTH_FACTOR
+from magsuture.localize.paper.preprocess import DEFAULT_CROP_MARGIN
+from magsuture.localize.paper.tracking import TrackerConfig
 
 __all__ = ["LocalizerConfig"]
 
@@ -79,7 +79,7 @@ class LocalizerConfig:
         frames only.
     end_check : bool
         With both ends visible, look in the frame beyond each end
-        (:mod:`magsuture.localize.end_check`) and, when exactly one is not a real
+        (:mod:`magsuture.localize.rescue.end_check`) and, when exactly one is not a real
         end, place the centre from the other (not in the paper; chosen on the
         shipped model's held-out training videos, 573 frames: centre RMS A 0.80 ->
         0.42, B 2.07 -> 1.82, C 1.11 -> 0.95, D 1.04 -> 0.84 mm).
@@ -92,12 +92,12 @@ class LocalizerConfig:
         Only for a needle seen at most this much shorter than its length (8 mm).
     end_trace : bool
         Before the end check, follow the needle's bar in the frame along the fitted
-        line beyond each visible end (:mod:`magsuture.localize.end_trace`; not in
+        line beyond each visible end (:mod:`magsuture.localize.rescue.end_trace`; not in
         the paper): the mask often stops short of an end the frame shows.
     end_trace_thread_cut : bool
         With an expectation (a closed loop's prior, which says which end is the tail),
         before the trace, move the mask's tail end in to where its axis looks like the
-        needle's middle (:func:`~magsuture.localize.end_trace.cut_thread_tail`): the mask
+        needle's middle (:func:`~magsuture.localize.rescue.end_trace.cut_thread_tail`): the mask
         often goes on along the suture thread that leaves the tail in line. Not without
         one: offline, with the tail taken from the direction bits, it measured worse on
         ``make eval`` (raw centre RMS A 0.45 -> 0.55 mm, D incorrect 28 -> 36%).
@@ -112,7 +112,7 @@ class LocalizerConfig:
     bar_search : bool
         With an expectation (a closed loop's prior), when the network finds no needle
         near it, look for the needle's bar in the frame on lines near the expected axis
-        (:mod:`magsuture.localize.bar_search`; not in the paper).
+        (:mod:`magsuture.localize.rescue.bar_search`; not in the paper).
     bar_search_max_offset_mm, bar_search_max_angle_deg : float
         How far across the expected axis (3 mm, or the expectation's radius if smaller)
         and how far turned from it (8 degrees) the lines are searched.
@@ -126,7 +126,7 @@ class LocalizerConfig:
         sees more of the needle.
     bar_search_thin_line : bool
         When no bar is found, look for the needle's thin specular line, all a film of
-        blood leaves to see (:func:`magsuture.localize.bar_search.search_line`).
+        blood leaves to see (:func:`magsuture.localize.rescue.bar_search.search_line`).
     bar_search_min_line_mm : float
         A shorter thin line is no needle (12 mm: threads are thin lines too).
     bar_search_line_fraction : float
@@ -138,7 +138,7 @@ class LocalizerConfig:
     debias : bool
         Use the bias map (paper: yes).
     debias_alpha : float
-        Bias moving-average weight (0.05; see :mod:`magsuture.localize.debias`).
+        Bias moving-average weight (0.05; see :mod:`magsuture.localize.paper.debias`).
     debias_threshold : float
         Pixels with a larger bias are removed (paper: 0.1).
     debias_band_widths : float
@@ -149,7 +149,7 @@ class LocalizerConfig:
     tracking : bool
         Run flip correction and, with ``kalman``, the Kalman filter.
     flip_correction ... default_dt_s
-        :class:`magsuture.localize.tracking.TrackerConfig`.
+        :class:`magsuture.localize.paper.tracking.TrackerConfig`.
     """
 
     input_size: int = 512

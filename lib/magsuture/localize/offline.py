@@ -33,9 +33,9 @@ from magsuture.geometry import DishCalibration
 from magsuture.localize.config import LocalizerConfig
 from magsuture.localize.overlay import debug_images, draw_overlay
 from magsuture.localize.pipeline import Localizer
-from magsuture.localize.polarity import endnet_fingerprint
+from magsuture.localize.rescue.polarity import endnet_fingerprint
 from magsuture.localize.result import STAGE_NAMES, Status, status_names
-from magsuture.localize.tracking import TRACKER_STATE_SIZE
+from magsuture.localize.paper.tracking import TRACKER_STATE_SIZE
 from magsuture.video import VideoFileSource, VideoWriter, prefetch
 
 __all__ = ["OfflineSummary", "localize_video", "run_attrs", "resume_conflicts", "CHECKPOINT_FRAMES"]

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from magsuture.localize.preprocess import NetGeometry
+from magsuture.localize.paper.preprocess import NetGeometry
 from magsuture.localize.result import LocalizationResult, Status
 
 __all__ = ["draw_overlay", "debug_images"]

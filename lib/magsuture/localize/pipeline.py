@@ -25,20 +25,20 @@ import numpy as np
 
 from magsuture.errors import InputError
 from magsuture.geometry import DishCalibration, heading_from_points_mm
-from magsuture.localize.bar_search import search_bar
-from magsuture.localize.clusters import Clusters, cluster_mask, n_min_from_width
+from magsuture.localize.rescue.bar_search import search_bar
+from magsuture.localize.paper.clusters import Clusters, cluster_mask, n_min_from_width
 from magsuture.localize.config import LocalizerConfig
-from magsuture.localize.correction import CenterBasis, bits_reverse, correct_pose
-from magsuture.localize.polarity import EndCall, call_tip, tip_index
-from magsuture.localize.debias import BiasMap
-from magsuture.localize.end_check import doubtful_ends
-from magsuture.localize.end_trace import cut_thread_tail, extend_tip, trace_ends
+from magsuture.localize.paper.correction import CenterBasis, bits_reverse, correct_pose
+from magsuture.localize.rescue.polarity import EndCall, call_tip, tip_index
+from magsuture.localize.paper.debias import BiasMap
+from magsuture.localize.rescue.end_check import doubtful_ends
+from magsuture.localize.rescue.end_trace import cut_thread_tail, extend_tip, trace_ends
 from magsuture.localize.expectation import Expectation, expectation_region, expected_segment_net, near_segment
-from magsuture.localize.needle_points import NeedlePoints, extreme_points_along, grow_needle_points
-from magsuture.localize.preprocess import NetGeometry, Preprocessor
-from magsuture.localize.ransac import LineFit, fit_line_lsq, fit_line_ransac
+from magsuture.localize.paper.needle_points import NeedlePoints, extreme_points_along, grow_needle_points
+from magsuture.localize.paper.preprocess import NetGeometry, Preprocessor
+from magsuture.localize.paper.ransac import LineFit, fit_line_lsq, fit_line_ransac
 from magsuture.localize.result import STAGE_NAMES, LocalizationResult, PoseEstimate, Status, TrackStatus
-from magsuture.localize.tracking import Tracker
+from magsuture.localize.paper.tracking import Tracker
 
 __all__ = [
     "LocalizerConfig",
@@ -257,73 +257,100 @@ def analyse_mask(
     InputError
         Mask or bits of the wrong shape (a model/config mismatch, not a frame failure).
     """
-    clock = time.perf_counter
-    timings: dict[str, float] = {}
-    t0 = clock()
+    timings = _Timings()
     prob = _as_mask(mask_prob, geometry.input_size)
     b = _as_bits(bits)
     mask = prob > config.mask_threshold
-    t1 = clock()
-    timings["threshold"] = (t1 - t0) * 1e3
+    timings.lap("threshold")
+    debiased, n_raw, n_outside = _debias(mask, bias, allowed)
+    timings.lap("debias")
+    width_px = geometry.length_mm_to_net_px(config.needle_diameter_mm)
+    n_min = n_min_from_width(width_px, config.n_min_factor)
+
+    def fail(status: Status, reason: str, **extra: Any) -> MaskAnalysis:
+        est = PoseEstimate.failure(status, reason, bits=b, n_points=extra.pop("n_points", 0), timings_ms=timings.ms)
+        return MaskAnalysis(estimate=est, mask=mask, debiased=debiased, n_min=n_min, **extra)
+
+    if not debiased.any():
+        return fail(Status.NO_MASK_PIXELS, _no_pixels_reason(n_raw, n_outside, config.mask_threshold))
+    clusters = cluster_mask(debiased, eps=config.dbscan_eps, min_samples=config.dbscan_min_samples, min_cluster_size=n_min,
+                            method=config.cluster_method)
+    timings.lap("cluster")
+    if clusters.n_clusters == 0:
+        return fail(Status.NO_CLUSTER, f"{int(np.count_nonzero(debiased))} mask pixels: {clusters.n_noise} DBSCAN noise, "
+                                       f"{clusters.n_small} cluster(s) below N_min={n_min}", clusters=clusters)
+    line = _fit_line(clusters.points, config, n_min, rng, expected_axis)
+    timings.lap("ransac")
+    if not line:
+        status = Status.TOO_FEW_INLIERS if line.failure == "too_few_inliers" else Status.RANSAC_FAILED
+        return fail(status, f"RANSAC: {line.reason}", clusters=clusters, line=line, n_points=line.n_inliers)
+    needle, ends_net = _needle_and_ends(clusters, line, geometry.length_mm_to_net_px(config.needle_length_mm), config, n_min)
+    timings.lap("needle_points")
+    ends_net, ends_px, image_call = _ends_in_frame(frame_bgr, ends_net, geometry, b, config, expected_tail)
+    corr = _correct(frame_bgr, ends_px, geometry, b, config, image_call)
+    if corr.flipped:
+        ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
+        if image_call is not None:
+            image_call = EndCall(image_call.logits[::-1].copy())
+    timings.lap("correction")
+    used = None
+    if bias is not None:
+        used = _needle_pixels(mask, ends_net, config.debias_band_widths * width_px)
+        timings.lap("debias", add=True)
+    estimate = PoseEstimate.from_mm(geometry.dish, corr.center_mm, corr.theta, needle_length_mm=config.needle_length_mm,
+                                    **_status_of(corr), bits=b, n_points=len(needle.points), seen_ends_px=ends_px,
+                                    basis=corr.basis, timings_ms=timings.ms)
+    return MaskAnalysis(estimate=estimate, mask=mask, debiased=debiased, clusters=clusters, line=line, needle=needle,
+                        used_pixels=used, ends_net=ends_net, n_min=n_min, end_call=image_call)
+
+
+class _Timings:
+    """Milliseconds per step of :func:`analyse_mask`, each from the end of the one before."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, step: str, *, add: bool = False) -> None:
+        now = time.perf_counter()
+        self.ms[step] = (self.ms.get(step, 0.0) if add else 0.0) + (now - self._t) * 1e3
+        self._t = now
+
+
+def _debias(mask: np.ndarray, bias: BiasMap | None, allowed: np.ndarray | None) -> tuple[np.ndarray, int, int]:
+    """The mask without the bias map's pixels and outside ``allowed``; the raw count and how many lay outside."""
     debiased = bias.apply(mask).copy() if bias is not None else mask
     n_raw, n_kept = int(np.count_nonzero(mask)), int(np.count_nonzero(debiased))
     n_outside = 0
     if allowed is not None:
         debiased = debiased & allowed
         n_outside = n_kept - int(np.count_nonzero(debiased))
-        n_kept -= n_outside
-    t2 = clock()
-    timings["debias"] = (t2 - t1) * 1e3
+    return debiased, n_raw, n_outside
 
-    def fail(status: Status, reason: str, **extra: Any) -> MaskAnalysis:
-        est = PoseEstimate.failure(status, reason, bits=b, n_points=extra.pop("n_points", 0), timings_ms=timings)
-        return MaskAnalysis(estimate=est, mask=mask, debiased=debiased, n_min=n_min, **extra)
 
-    width_px = geometry.length_mm_to_net_px(config.needle_diameter_mm)
-    length_px = geometry.length_mm_to_net_px(config.needle_length_mm)
-    n_min = n_min_from_width(width_px, config.n_min_factor)
-    if n_kept == 0:
-        if n_outside:
-            return fail(Status.NO_MASK_PIXELS, f"no mask pixel near the expected pose ({n_outside} further away)")
-        if n_raw:
-            return fail(Status.NO_MASK_PIXELS, f"the bias map removed all {n_raw} mask pixels")
-        return fail(Status.NO_MASK_PIXELS, f"no pixel above the mask threshold {config.mask_threshold:g}")
+def _no_pixels_reason(n_raw: int, n_outside: int, threshold: float) -> str:
+    if n_outside:
+        return f"no mask pixel near the expected pose ({n_outside} further away)"
+    if n_raw:
+        return f"the bias map removed all {n_raw} mask pixels"
+    return f"no pixel above the mask threshold {threshold:g}"
 
-    clusters = cluster_mask(
-        debiased,
-        eps=config.dbscan_eps,
-        min_samples=config.dbscan_min_samples,
-        min_cluster_size=n_min,
-        method=config.cluster_method,
-    )
-    t3 = clock()
-    timings["cluster"] = (t3 - t2) * 1e3
-    if clusters.n_clusters == 0:
-        return fail(
-            Status.NO_CLUSTER,
-            f"{n_kept} mask pixels: {clusters.n_noise} DBSCAN noise, {clusters.n_small} cluster(s) below N_min={n_min}",
-            clusters=clusters,
-        )
 
-    def ransac(points: np.ndarray) -> LineFit:
-        return fit_line_ransac(
-            points,
-            residual_threshold=config.ransac_residual_threshold,
-            max_trials=config.ransac_max_trials,
-            min_inliers=n_min,
-            rng=rng,
-            stop_probability=config.ransac_stop_probability,
-        )
+def _fit_line(points: np.ndarray, config: LocalizerConfig, n_min: int, rng: np.random.Generator,
+              expected_axis: tuple[np.ndarray, float] | None) -> LineFit:
+    """RANSAC's line through the clusters' points, along the expected axis where there is one."""
 
-    line = ransac(clusters.points)
-    if expected_axis is not None:
-        line = _refit_along(line, clusters.points, expected_axis, ransac)
-    t4 = clock()
-    timings["ransac"] = (t4 - t3) * 1e3
-    if not line:
-        status = Status.TOO_FEW_INLIERS if line.failure == "too_few_inliers" else Status.RANSAC_FAILED
-        return fail(status, f"RANSAC: {line.reason}", clusters=clusters, line=line, n_points=line.n_inliers)
+    def ransac(pts: np.ndarray) -> LineFit:
+        return fit_line_ransac(pts, residual_threshold=config.ransac_residual_threshold, max_trials=config.ransac_max_trials,
+                               min_inliers=n_min, rng=rng, stop_probability=config.ransac_stop_probability)
 
+    line = ransac(points)
+    return _refit_along(line, points, expected_axis, ransac) if expected_axis is not None else line
+
+
+def _needle_and_ends(clusters: Clusters, line: LineFit, length_px: float, config: LocalizerConfig,
+                     n_min: int) -> tuple[NeedlePoints, np.ndarray]:
+    """Algorithm 1's needle points from the line's inliers, and their extreme points along it (network px)."""
     inlier_clusters = [clusters.points[(clusters.labels == k) & line.inliers] for k in range(clusters.n_clusters)]
     # A look-alike crossing the needle's line leaves a few inliers that could stretch the needle:
     # the paper's N_min rule for clusters, applied once more before Algorithm 1. Offline it changes
@@ -335,112 +362,75 @@ def analyse_mask(
     # The line refitted by least squares on the needle's own points (RANSAC's fits every cluster's inliers).
     point, direction = fit_line_lsq(needle.points) if len(needle.points) >= 2 else (line.point, line.direction)
     end_lo, end_hi = extreme_points_along(needle.points, point, direction)
-    t5 = clock()
-    timings["needle_points"] = (t5 - t4) * 1e3
+    return needle, np.stack([end_lo, end_hi])
 
-    ends_net = np.stack([end_lo, end_hi])
+
+def _ends_in_frame(frame_bgr: np.ndarray | None, ends_net: np.ndarray, geometry: NetGeometry, b: np.ndarray,
+                   config: LocalizerConfig, expected_tail: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, EndCall | None]:
+    """The mask's ends moved to the needle's in the full-resolution frame, and EndNet's call of them.
+
+    Cut back from the thread at the expected tail, traced beyond the mask while the bar looks
+    like the needle, the tip followed along its bevel (:mod:`magsuture.localize.rescue.end_trace`).
+    Returns the ends in network and frame pixels, and the call (None where not asked).
+    """
     ends_px = geometry.net_to_frame(ends_net)
-    if config.end_trace and config.end_trace_thread_cut and frame_bgr is not None and expected_tail is not None:
+    if not (config.end_trace and frame_bgr is not None):
+        return ends_net, ends_px, _call_tip(frame_bgr, ends_px, geometry, b, config)
+    if config.end_trace_thread_cut and expected_tail is not None:
         # A mask that goes on along the thread leaving the tail ends on it. Only where an
         # expectation (a closed loop's prior) says which end is the tail: the direction bits
         # name the wrong one in 5-15% of frames, and there the cut takes the bevel.
         to_tail = np.linalg.norm(ends_net - np.asarray(expected_tail, dtype=float), axis=1)
-        tail_i = int(np.argmin(to_tail))
-        ends_px, _ = cut_thread_tail(frame_bgr, ends_px, tail_i, geometry.dish.px_per_mm, config.needle_diameter_mm)
-    if config.end_trace and frame_bgr is not None:
-        ends_px, _ = trace_ends(
-            frame_bgr,
-            ends_px,
-            geometry.dish.px_per_mm,
-            config.needle_diameter_mm,
-            config.needle_length_mm,
-            min_contrast=config.end_trace_min_contrast,
-            max_mismatch=config.end_trace_max_mismatch,
-            max_gap_mm=config.end_trace_max_gap_mm,
-        )
-        image_call = _call_tip(frame_bgr, ends_px, geometry, b, config)
-        # The tip's bevel narrows out of the profile the walk follows: go on along its axis at
-        # the tip, the end away from the expected tail where there is an expectation, else the
-        # end the direction bits call the tip (correct_pose decides the same way below). The bits
-        # name the wrong end in 5-15% of frames, and there the walk runs out along the thread at
-        # the tail and leaves the bevel unseen.
-        if expected_tail is not None:
-            to_tail = np.linalg.norm(ends_px - geometry.net_to_frame(np.asarray(expected_tail, dtype=float)[None])[0], axis=1)
-            tip_i = int(np.argmax(to_tail))
-        elif image_call is not None:
-            tip_i = tip_index(image_call, geometry.dish.px_to_mm(ends_px), b)
-        else:
-            tip_i = 0 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 1
-        ends_px = extend_tip(frame_bgr, ends_px, tip_i, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm)
-        ends_net = np.asarray(geometry.frame_to_net(ends_px), dtype=float)
+        ends_px, _ = cut_thread_tail(frame_bgr, ends_px, int(np.argmin(to_tail)), geometry.dish.px_per_mm, config.needle_diameter_mm)
+    ends_px, _ = trace_ends(frame_bgr, ends_px, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm,
+                            min_contrast=config.end_trace_min_contrast, max_mismatch=config.end_trace_max_mismatch,
+                            max_gap_mm=config.end_trace_max_gap_mm)
+    image_call = _call_tip(frame_bgr, ends_px, geometry, b, config)
+    # The tip's bevel narrows out of the profile the walk follows: go on along its axis at
+    # the tip, the end away from the expected tail where there is an expectation, else the
+    # end the direction bits call the tip (correct_pose decides the same way below). The bits
+    # name the wrong end in 5-15% of frames, and there the walk runs out along the thread at
+    # the tail and leaves the bevel unseen.
+    if expected_tail is not None:
+        to_tail = np.linalg.norm(ends_px - geometry.net_to_frame(np.asarray(expected_tail, dtype=float)[None])[0], axis=1)
+        tip_i = int(np.argmax(to_tail))
+    elif image_call is not None:
+        tip_i = tip_index(image_call, geometry.dish.px_to_mm(ends_px), b)
     else:
-        image_call = _call_tip(frame_bgr, ends_px, geometry, b, config)
+        tip_i = 0 if bits_reverse(*geometry.dish.px_to_mm(ends_px), float(b[0]), float(b[1])) else 1
+    ends_px = extend_tip(frame_bgr, ends_px, tip_i, geometry.dish.px_per_mm, config.needle_diameter_mm, config.needle_length_mm)
+    return np.asarray(geometry.frame_to_net(ends_px), dtype=float), ends_px, image_call
+
+
+def _correct(frame_bgr: np.ndarray | None, ends_px: np.ndarray, geometry: NetGeometry, b: np.ndarray, config: LocalizerConfig,
+             image_call: EndCall | None):
+    """Error correction (paper Sec. III-D) of the found ends, after the frame's check of them (``end_check``)."""
     ends_mm = geometry.dish.px_to_mm(ends_px)
     doubtful = (False, False)
     if config.end_check and frame_bgr is not None:
-        doubtful, _ = doubtful_ends(
-            frame_bgr,
-            ends_px,
-            geometry.dish.px_per_mm,
-            config.needle_diameter_mm,
-            max_continuation=config.end_check_continuation,
-            max_saturated=config.end_check_saturation,
-        )
-    corr = correct_pose(
-        ends_mm[0],
-        ends_mm[1],
-        b,
-        needle_length_mm=config.needle_length_mm,
-        visibility_threshold=config.visibility_threshold,
-        doubtful=doubtful,
-        max_shortfall_mm=config.end_check_max_shortfall_mm,
-        tip_index=tip_index(image_call, ends_mm, b),
-    )
-    if corr.flipped:
-        ends_net, ends_px = ends_net[::-1].copy(), ends_px[::-1].copy()
-        if image_call is not None:
-            image_call = EndCall(image_call.logits[::-1].copy())
+        doubtful, _ = doubtful_ends(frame_bgr, ends_px, geometry.dish.px_per_mm, config.needle_diameter_mm,
+                                    max_continuation=config.end_check_continuation, max_saturated=config.end_check_saturation)
+    return correct_pose(ends_mm[0], ends_mm[1], b, needle_length_mm=config.needle_length_mm,
+                        visibility_threshold=config.visibility_threshold, doubtful=doubtful,
+                        max_shortfall_mm=config.end_check_max_shortfall_mm, tip_index=tip_index(image_call, ends_mm, b))
+
+
+def _status_of(corr) -> dict[str, Any]:
+    """The estimate's status and reason from how the centre was placed."""
     if corr.guessed:
-        status, reason = Status.BOTH_ENDS_HIDDEN_GUESS, "neither end visible: centre is the midpoint of the visible part"
-    elif corr.unconfirmed_end:
-        status, reason = Status.OK, f"centre placed from the {corr.basis}: the frame does not confirm the {corr.unconfirmed_end}'s end"
-    else:
-        status, reason = Status.OK, ""
-    t6 = clock()
-    timings["correction"] = (t6 - t5) * 1e3
-    used = None
-    if bias is not None:
-        # The needle's pixels for the bias update: every mask pixel near its visible axis.
-        nz = cv2.findNonZero(mask.view(np.uint8)).reshape(-1, 2)
-        near = near_segment(nz.astype(float), ends_net[0], ends_net[1], config.debias_band_widths * width_px)
-        used = np.zeros_like(mask)
-        used[nz[near, 1], nz[near, 0]] = True
-        timings["debias"] += (clock() - t6) * 1e3
-    estimate = PoseEstimate.from_mm(
-        geometry.dish,
-        corr.center_mm,
-        corr.theta,
-        needle_length_mm=config.needle_length_mm,
-        status=status,
-        reason=reason,
-        bits=b,
-        n_points=len(needle.points),
-        seen_ends_px=ends_px,
-        basis=corr.basis,
-        timings_ms=timings,
-    )
-    return MaskAnalysis(
-        estimate=estimate,
-        mask=mask,
-        debiased=debiased,
-        clusters=clusters,
-        line=line,
-        needle=needle,
-        used_pixels=used,
-        ends_net=ends_net,
-        n_min=n_min,
-        end_call=image_call,
-    )
+        return {"status": Status.BOTH_ENDS_HIDDEN_GUESS, "reason": "neither end visible: centre is the midpoint of the visible part"}
+    if corr.unconfirmed_end:
+        return {"status": Status.OK, "reason": f"centre placed from the {corr.basis}: the frame does not confirm the {corr.unconfirmed_end}'s end"}
+    return {"status": Status.OK, "reason": ""}
+
+
+def _needle_pixels(mask: np.ndarray, ends_net: np.ndarray, band_px: float) -> np.ndarray:
+    """The needle's pixels for the bias update: every mask pixel near its visible axis."""
+    nz = cv2.findNonZero(mask.view(np.uint8)).reshape(-1, 2)
+    near = near_segment(nz.astype(float), ends_net[0], ends_net[1], band_px)
+    used = np.zeros_like(mask)
+    used[nz[near, 1], nz[near, 0]] = True
+    return used
 
 
 def localize_mask(
@@ -495,7 +485,7 @@ def _bar_estimate(
     frame_bgr: np.ndarray, expect: Expectation, geometry: NetGeometry, config: LocalizerConfig, failed: PoseEstimate,
     mask_seen_mm: float = 0.0,
 ) -> tuple[PoseEstimate, np.ndarray] | None:
-    """The needle looked for in the frame along the expected axis (:mod:`magsuture.localize.bar_search`).
+    """The needle looked for in the frame along the expected axis (:mod:`magsuture.localize.rescue.bar_search`).
 
     Returns the estimate and its visible ends in network pixels, or None. The centre is
     the midpoint of the bar's two ends, ``basis`` both, as for a mask seen to both its

@@ -110,7 +110,7 @@ class PoseEstimate:
     seen_ends_px : numpy.ndarray, shape (2, 2)
         The visible ends ``[tail side, tip side]``, frame pixels.
     basis : str
-        How the centre was computed (:class:`magsuture.localize.correction.CenterBasis`), ``""`` if not detected.
+        How the centre was computed (:class:`magsuture.localize.paper.correction.CenterBasis`), ``""`` if not detected.
     timings_ms : mapping of str to float
         Milliseconds per stage (keys from :data:`STAGE_NAMES`).
     """

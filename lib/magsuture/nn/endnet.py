@@ -2,7 +2,7 @@
 
 The needle's two ends differ in shape, not in colour: the tip is a bevel that narrows to a
 point over 1-3 mm with a lumen opening in its face, the tail is cut square and the suture
-leaves it. The patch (:func:`magsuture.localize.polarity.end_patch`) is resampled in the
+leaves it. The patch (:func:`magsuture.localize.rescue.polarity.end_patch`) is resampled in the
 needle's own frame (the end at a fixed place, the needle along -x, millimetres, not pixels)
 and normalised by its own contrast, so that what is left to learn is that shape. Training
 shakes everything else (colour, brightness, blur, noise, the end's place along the axis and
@@ -77,7 +77,7 @@ def train_endnet(patches: np.ndarray, target: np.ndarray, *, steps: int = 3000, 
     Parameters
     ----------
     patches : numpy.ndarray, float32, shape (N, 3, H, W)
-        Normalised patches (:func:`magsuture.localize.polarity.end_patch`).
+        Normalised patches (:func:`magsuture.localize.rescue.polarity.end_patch`).
     target : numpy.ndarray, shape (N,)
         1 for a tip, 0 for a tail, 0.5 for a patch that shows no end (booleans do).
     steps, batch : int

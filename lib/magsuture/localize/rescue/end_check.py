@@ -8,7 +8,7 @@ resolution, tells a real end from a truncated one: beyond a real end the image
 looks like the background beside the needle; beyond a truncated end the
 needle's contrast goes on (the bar continues), or the image is saturated (a
 highlight hides what is there). When exactly one end is doubtful, the centre is
-placed from the other one and the known length (:func:`magsuture.localize.correction.correct_pose`).
+placed from the other one and the known length (:func:`magsuture.localize.paper.correction.correct_pose`).
 
 All sampling is along the fitted line in ORIGINAL frame pixels, a few
 millimetres from the end, so the check costs a few hundred bilinear samples
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magsuture.localize.sampling import sample_colours
+from magsuture.localize.rescue.sampling import sample_colours
 
 __all__ = ["EndEvidence", "end_evidence", "doubtful_ends"]
 

@@ -15,7 +15,7 @@ background beside it). A step edge (a tissue plate's cut edge, the dish wall)
 differs on one side only; a thread is narrower than the needle, so its points
 0.3 widths off are background. The best of a coarse grid of lines is refined,
 the longest run of needle-like samples on it is the visible needle, and
-:func:`~magsuture.localize.end_trace.trace_ends` extends it to where the bar
+:func:`~magsuture.localize.rescue.end_trace.trace_ends` extends it to where the bar
 stops. A run shorter than ``min_length_mm`` or not clearly above the frame's
 background level is no needle.
 
@@ -37,8 +37,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magsuture.localize.end_trace import OWN_LOOK_SIDES_WIDTHS, extend_tip, own_look_start, trace_ends
-from magsuture.localize.sampling import sample_colours
+from magsuture.localize.rescue.end_trace import OWN_LOOK_SIDES_WIDTHS, extend_tip, own_look_start, trace_ends
+from magsuture.localize.rescue.sampling import sample_colours
 
 __all__ = ["BarFound", "search_bar", "search_line"]
 
@@ -191,7 +191,7 @@ def _own_look_span(image: np.ndarray, p0: np.ndarray, u: np.ndarray, n: np.ndarr
     the needle's interior, leaving the tail in line, passes it, and the run goes on along
     it (a black thread behind a light steel needle). The run's tail end (the first sample
     when ``tail_first``, else the last) is moved inward as
-    :func:`~magsuture.localize.end_trace.own_look_start` finds; the tip end is left alone.
+    :func:`~magsuture.localize.rescue.end_trace.own_look_start` finds; the tip end is left alone.
     The trace then goes on from there only as far as the bar still looks like the needle.
     """
     t = along[lo : hi + 1]

@@ -6,7 +6,7 @@ when nearer vertical (:func:`magsuture.geometry.heading_consistent_with_bits`).
 Its ends may be the needle's ends or where it vanishes under tissue:
 ``tip_visible`` and ``tail_visible`` say which end to trust; when both are
 called visible, the frame may still show that one of them is not the needle's
-end (:mod:`magsuture.localize.end_check`), and the other one places the centre.
+end (:mod:`magsuture.localize.rescue.end_check`), and the other one places the centre.
 
 Geometry is done in dish millimetres (y up), never in image pixels (v down).
 """
@@ -114,7 +114,7 @@ def correct_pose(
         A visibility output above it means visible.
     doubtful : (bool, bool)
         Whether the frame does not confirm ``end_a`` / ``end_b`` as a real end
-        (:func:`magsuture.localize.end_check.doubtful_ends`). With both ends
+        (:func:`magsuture.localize.rescue.end_check.doubtful_ends`). With both ends
         visible, a needle seen shorter than its length and exactly one end
         doubtful, the centre is placed from the other end.
     max_shortfall_mm : float
@@ -123,7 +123,7 @@ def correct_pose(
         is then the safer guess.
     tip_index : int, optional
         Which of ``end_a`` (0) and ``end_b`` (1) the frame shows as the tip
-        (:func:`magsuture.localize.polarity.call_tip`); it decides the heading
+        (:func:`magsuture.localize.rescue.polarity.call_tip`); it decides the heading
         instead of ``angle_up``/``angle_left``.
 
     Returns

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from magsuture.localize.sampling import sample_colours
+from magsuture.localize.rescue.sampling import sample_colours
 
 __all__ = ["PATCH_ROWS", "PATCH_COLS", "ENDNET_PATH", "end_patch", "EndCall", "call_tip", "bits_log_odds", "tip_index",
            "load_endnet", "endnet_logits", "endnet_fingerprint", "labelled_end_patches"]
@@ -37,7 +37,7 @@ _STEP_MM = 0.1
 _ALONG_MM = (np.arange(PATCH_COLS) - 43) * _STEP_MM
 _ACROSS_MM = (np.arange(PATCH_ROWS) - (PATCH_ROWS - 1) / 2) * _STEP_MM
 
-ENDNET_PATH = Path(__file__).resolve().parent.parent / "data" / "endnet.npz"
+ENDNET_PATH = Path(__file__).resolve().parents[2] / "data" / "endnet.npz"
 
 
 def end_patch(image: np.ndarray, end_px, outward_px, px_per_mm: float) -> np.ndarray:

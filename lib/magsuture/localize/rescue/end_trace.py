@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from magsuture.localize.sampling import sample_colours
+from magsuture.localize.rescue.sampling import sample_colours
 
 __all__ = ["TracedEnd", "trace_end", "trace_ends", "trace_taper", "extend_tip", "own_look_start", "cut_thread_tail"]
 
