@@ -16,7 +16,7 @@ DATA ?= data
 MODEL ?= models/msx-fast-sim
 TRAIN_SIZE ?= 256
 
-.PHONY: help venv test test-all demo clean bench data masks model endnet model-wide eval eval-shift servo-eval servo-rec model-servo
+.PHONY: help venv test test-all demo clean bench data masks model endnet model-wide eval eval-shift servo-eval servo-rec model-servo options
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -118,7 +118,7 @@ servo-eval: $(STAMP) $(OUT)/servo/running.yaml ## The paper's running-suture exp
 	@# The ideal localizer reads no image: the category does not matter, one run per seed.
 	for s in $(SERVO_SEEDS); do \
 	  $(SERVO_RUN) --seed $$s --localizer truth --log $(OUT)/servo/truth_s$$s.h5 || true; \
-	  $(SERVO_RUN) --seed $$s --localizer truth --gain 1 --integral-gain 0 --friction-compensation 0 --log $(OUT)/servo/paperlaw_s$$s.h5 || true; \
+	  $(SERVO_RUN) --seed $$s --localizer truth --config configs/paper-law.yaml --log $(OUT)/servo/paperlaw_s$$s.h5 || true; \
 	done
 	$(MSX) eval $(OUT)/servo/network_*.h5 --out $(OUT)/servo/report_network
 	$(MSX) eval $(OUT)/servo/truth_*.h5 --out $(OUT)/servo/report_truth
@@ -133,7 +133,7 @@ servo-rec: $(STAMP) $(OUT)/servo/running.yaml ## Record labelled servo runs for 
 	mkdir -p $(DATA)/servo-rec
 	for s in $(SERVO_REC_SEEDS); do for c in A B C D; do echo "$$c $$s"; done; done | xargs -P $(JOBS) -L 1 sh -c \
 	  'test -f $(DATA)/servo-rec/servo_$$0_s$$1.labels.h5 || $(MSX) servo --sim --path $(OUT)/servo/running.yaml --category $$0 --seed $$1 \
-	   --localizer truth --rate 10 --record-video $(DATA)/servo-rec/servo_$$0_s$$1.mp4 --record-every 5 \
+	   --localizer truth --set loop.rate_hz=10 --record-video $(DATA)/servo-rec/servo_$$0_s$$1.mp4 --record-every 5 \
 	   --log $(DATA)/servo-rec/servo_$$0_s$$1.h5 > $(DATA)/servo-rec/servo_$$0_s$$1.txt 2>&1'
 $(DATA)/sim-train-servo-$(TRAIN_SIZE).h5: $(DATA)/sim-train/manifest.yaml
 	$(MAKE) servo-rec
@@ -145,6 +145,9 @@ $(SERVO_TUNED)/model.yaml: $(DATA)/sim-train-servo-$(TRAIN_SIZE).h5 datasets/fin
 
 bench: $(STAMP) ## Measure speed and memory (see BENCHMARKS.md for the recorded results)
 	OPENBLAS_NUM_THREADS=1 $(BIN)/python benchmarks/run.py --model $(MODEL) --out $(OUT)/bench
+
+options: $(STAMP) ## Regenerate docs/options.md from the configuration classes' docstrings
+	$(BIN)/python scripts/options_doc.py
 
 clean: ## Remove generated outputs (not the venv)
 	rm -rf $(OUT)

@@ -16,7 +16,7 @@ Sections (each one fails alone: its error is printed and recorded, the rest stil
 4. ``postprocess``: DBSCAN (grid vs scikit-learn) on noisy masks, RANSAC, the whole mask-to-pose step.
 5. ``memory``: peak RSS of ``localize_video`` on a clip and on one 5-10x longer (must be flat).
 6. ``training``: images/s of training steps (batch 4), fp32, and bf16 autocast where AMX.
-7. ``servo``: ``msx servo --sim --plant ideal`` with the ground-truth and the network localizer.
+7. ``servo``: ``msx servo --sim --set sim.plant=ideal`` with the ground-truth and the network localizer.
 8. ``gpu``: CUDA timings when torch sees a GPU.
 
 Writes ``results.json`` (every number) and ``results.md`` (tables ready for BENCHMARKS.md)
@@ -933,7 +933,7 @@ def section_servo(ctx: Context) -> dict:
     # untrained or weak model): this section times the loop, it does not judge the model.
     runs = [("ground-truth localizer", ["--localizer", "truth"]),
             ("network localizer (--model, category D, rendered)", ["--localizer", "network", "--model", ctx.model_dir, "--category", "D",
-                                                                    "--threads", str(ctx.threads), "--stale-timeout", f"{seconds + 5:g}"])]
+                                                                    "--threads", str(ctx.threads), "--set", f"safety.stale_timeout_s={seconds + 5:g}"])]
     out: dict[str, Any] = {"seconds": seconds, "rate_hz": 30.0}
     table_rows: list[list[str]] = []
     for label, extra in runs:
@@ -942,7 +942,7 @@ def section_servo(ctx: Context) -> dict:
         log_path.unlink(missing_ok=True)
         try:
             t0 = time.perf_counter()
-            proc = _msx(ctx, "servo", "--sim", "--plant", "ideal", "--path", path, "--log", log_path, "--rate", "30",
+            proc = _msx(ctx, "servo", "--sim", "--set", "sim.plant=ideal", "--path", path, "--log", log_path, "--set", "loop.rate_hz=30",
                         "--seconds", f"{seconds:g}", *extra, timeout_s=120 + 60 * seconds, check=False)
             wall = time.perf_counter() - t0
             if not log_path.is_file():
@@ -954,7 +954,7 @@ def section_servo(ctx: Context) -> dict:
             stopped = "" if proc.returncode == 0 else f"; stopped early ({tracking.stop}) after {tracking.duration_s:.1f} s"
             out[tag] = {"timing": asdict(timing), "tip_rms_true_mm": tracking.rms_true_mm, "detected_fraction": tracking.detected_fraction,
                         "stop": tracking.stop, "exit_code": proc.returncode, "wall_s": wall}
-            ctx.report.row("Servo loop (msx servo --sim --plant ideal, 30 Hz)", label,
+            ctx.report.row("Servo loop (msx servo --sim, ideal plant, 30 Hz)", label,
                            f"{fmt_ms(timing.p50_ms['total'])} ms/tick",
                            f"p95 {fmt_ms(timing.p95_ms['total'])} ms; {timing.deadline_misses}/{timing.ticks} deadline misses "
                            f"({fmt_ms(timing.period_ms)} ms period); tip RMS {tracking.rms_true_mm:.3f} mm; "
@@ -963,7 +963,7 @@ def section_servo(ctx: Context) -> dict:
                            for s in [*timing.stage_names, "total"]]
         except Exception as exc:
             out[tag] = {"error": f"{type(exc).__name__}: {exc}"}
-            ctx.report.row("Servo loop (msx servo --sim --plant ideal, 30 Hz)", f"{label}: error", "failed", out[tag]["error"])
+            ctx.report.row("Servo loop (msx servo --sim, ideal plant, 30 Hz)", f"{label}: error", "failed", out[tag]["error"])
     if table_rows:
         ctx.report.table("servo_stages", f"Servo loop per-stage latency (ms), {seconds:g} s at 30 Hz, ideal plant",
                          ["localizer", "stage", "p50", "p95", "max"], table_rows)

@@ -184,23 +184,12 @@ def stderr_is_terminal() -> bool:
 def read_options_yaml(config_file: str | None, what: str) -> dict:
     """The options in ``config_file`` (an unstamped YAML mapping of ``what``), ``{}`` for None.
 
-    Only the file's shape is checked here; the keys and values are checked by whoever takes
-    them (:meth:`magsuture.localize.config.LocalizerConfig.from_mapping`, PlantConfig), naming the file.
+    Only the file's shape is checked here (:func:`magsuture.formats.common.read_options_yaml`); the
+    keys and values are checked by whoever takes them, naming the file.
     """
     if not config_file:
         return {}
-    from pathlib import Path
+    from magsuture.formats.common import read_options_yaml as read
 
-    import yaml
-
-    from magsuture.errors import InputError
-
-    try:
-        settings = yaml.safe_load(Path(config_file).read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:  # a binary file is no YAML either
-        raise InputError(f"{config_file}: not valid YAML ({exc.__class__.__name__})") from None
-    settings = settings or {}
-    if not isinstance(settings, dict):
-        raise InputError(f"{config_file}: expected a mapping of {what}, found {type(settings).__name__}")
-    return settings
+    return read(config_file, what)
 

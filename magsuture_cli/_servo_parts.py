@@ -6,7 +6,7 @@ from pathlib import Path
 
 from magsuture.errors import InputError
 
-__all__ = ["plant_config_from", "make_source", "make_driver", "make_sensor", "rig_file_text"]
+__all__ = ["servo_plant", "make_source", "make_driver", "make_sensor", "rig_file_text"]
 
 
 def rig_file_text(name_or_path: str) -> str:
@@ -19,23 +19,25 @@ def rig_file_text(name_or_path: str) -> str:
     return path.read_text()
 
 
-def plant_config_from(preset: str, yaml_file: str | None, rig=None):
-    """A PlantConfig: the preset (``ideal``: the model of ``rig``), then the YAML file's fields (unknown keys refused)."""
-    from dataclasses import fields, replace
+def servo_plant(preset: str, options, rig, *, source: str = "sim"):
+    """The simulated plant's PlantConfig: the preset (``ideal``: the model of ``rig``), then ``options`` over it.
 
-    from magsuture.formats.common import reject_unknown_keys
+    The options are checked as ``msx simulate``'s plant options are
+    (:func:`magsuture.sim.video.plant_config_from`), naming ``source``.
+    """
+    from dataclasses import replace
+
+    from magsuture.errors import ConfigError
     from magsuture.sim.plant import PlantConfig
-    from magsuture_cli._common import read_options_yaml
+    from magsuture.sim.video import plant_config_from
 
-    config = PlantConfig.ideal(rig) if preset == "ideal" else PlantConfig()
-    if yaml_file:
-        body = read_options_yaml(yaml_file, "PlantConfig fields")
-        reject_unknown_keys(yaml_file, body, tuple(f.name for f in fields(PlantConfig)))
-        try:
-            config = replace(config, **body)
-        except TypeError as exc:
-            raise InputError(f"--plant-config {yaml_file}: {exc}") from None
-    return config
+    try:
+        checked = plant_config_from(options)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}, sim.plant_options: {exc}") from None
+    if preset != "ideal":
+        return checked
+    return replace(PlantConfig.ideal(rig), **dict(options or {}))
 
 
 def make_source(spec: str, path, rig, plant_config, rng, category: str, *, render: bool = False, image_size=(1280, 1024)):

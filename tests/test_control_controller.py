@@ -17,6 +17,12 @@ from magsuture.rig import Rig
 from magsuture.sim.plant import Plant, PlantConfig
 
 RIG = Rig()
+
+
+def _law(**changes) -> ControllerConfig:
+    """The paper's proportional law (no integral action, no friction feedforward) unless a test asks for them:
+    the closed forms below are the paper's; msx's defaults add both."""
+    return ControllerConfig(**{"integral_gain_per_s2": 0.0, "friction_compensation": 0.0, **changes})
 L_MM = RIG.needle_length_m * 1e3
 
 
@@ -31,7 +37,7 @@ def _tip_velocity_of(center_mm, theta, currents):
 
 
 def test_allocation_gives_the_commanded_tip_velocity():
-    ctl = TipController(RIG, ControllerConfig(slew_limit_A_per_s=1e9))
+    ctl = TipController(RIG, _law(slew_limit_A_per_s=1e9))
     center, theta = np.array([3.0, -2.0]), 0.7
     tip = ctl.tip_of(center, theta)
     out = ctl.step(center, theta, _ref(tip + [0.2, 0.1], [0.3, -0.1]), 1 / 30)
@@ -41,7 +47,7 @@ def test_allocation_gives_the_commanded_tip_velocity():
 
 
 def test_sideways_demand_turns_the_needle_toward_the_path():
-    ctl = TipController(RIG, ControllerConfig(slew_limit_A_per_s=1e9))
+    ctl = TipController(RIG, _law(slew_limit_A_per_s=1e9))
     center, theta = np.zeros(2), 0.0
     tip = ctl.tip_of(center, theta)
     out = ctl.step(center, theta, _ref(tip, [0.0, 0.5]), 1 / 30)  # path to the needle's left
@@ -53,8 +59,8 @@ def test_sideways_demand_turns_the_needle_toward_the_path():
 
 def test_turn_policy_never_backs_up():
     center, theta = np.zeros(2), 0.0
-    allow = TipController(RIG, ControllerConfig(slew_limit_A_per_s=1e9, reverse="allow"))
-    turn = TipController(RIG, ControllerConfig(slew_limit_A_per_s=1e9, reverse="turn"))
+    allow = TipController(RIG, _law(slew_limit_A_per_s=1e9, reverse="allow"))
+    turn = TipController(RIG, _law(slew_limit_A_per_s=1e9, reverse="turn"))
     tip = allow.tip_of(center, theta)
     backwards = _ref(tip, [-0.4, 0.1])
     a = allow.step(center, theta, backwards, 1 / 30)
@@ -73,7 +79,7 @@ def test_turn_policy_never_backs_up():
     st.floats(-np.pi, np.pi), st.floats(20.0, 200.0),
 )
 def test_current_scaling_keeps_the_direction_of_motion(x, y, theta, direction, speed):
-    ctl = TipController(RIG, ControllerConfig(slew_limit_A_per_s=1e9, tip_speed_limit_mm_s=1e3, feedback_limit_mm_s=1e3))
+    ctl = TipController(RIG, _law(slew_limit_A_per_s=1e9, tip_speed_limit_mm_s=1e3, feedback_limit_mm_s=1e3))
     center = np.array([x, y])
     u = speed * np.array([np.cos(direction), np.sin(direction)])
     out = ctl.step(center, theta, _ref(ctl.tip_of(center, theta), u), 1 / 30)
@@ -87,7 +93,7 @@ def test_current_scaling_keeps_the_direction_of_motion(x, y, theta, direction, s
 
 def test_clipping_each_coil_would_turn_the_motion():
     """Why the controller scales: per-coil clipping at a pose with a big demand turns the tip's motion."""
-    ctl = TipController(RIG, ControllerConfig(slew_limit_A_per_s=1e9, tip_speed_limit_mm_s=1e3, feedback_limit_mm_s=1e3))
+    ctl = TipController(RIG, _law(slew_limit_A_per_s=1e9, tip_speed_limit_mm_s=1e3, feedback_limit_mm_s=1e3))
     center, theta = np.array([10.0, 5.0]), 0.4
     u = np.array([40.0, 25.0])
     raw = ctl.allocate(center, theta, *ctl.body_velocity(theta, u)[:2])
@@ -103,7 +109,7 @@ def test_clipping_each_coil_would_turn_the_motion():
 
 
 def test_feedback_and_speed_saturate_so_a_jump_is_no_current_spike():
-    ctl = TipController(RIG, ControllerConfig(slew_limit_A_per_s=1e9, feedback_limit_mm_s=2.0, tip_speed_limit_mm_s=3.0))
+    ctl = TipController(RIG, _law(slew_limit_A_per_s=1e9, feedback_limit_mm_s=2.0, tip_speed_limit_mm_s=3.0))
     center, theta = np.zeros(2), 0.3
     tip = ctl.tip_of(center, theta)
     out = ctl.step(center, theta, _ref(tip + [23.5, 0.0], [0.2, 0.0]), 1 / 30)  # a flip-sized jump
@@ -123,7 +129,7 @@ def test_saturate_keeps_direction():
 
 
 def test_slew_limit_bounds_every_coils_change():
-    ctl = TipController(RIG, ControllerConfig(slew_limit_A_per_s=6.0, tip_speed_limit_mm_s=50, feedback_limit_mm_s=50))
+    ctl = TipController(RIG, _law(slew_limit_A_per_s=6.0, tip_speed_limit_mm_s=50, feedback_limit_mm_s=50))
     center, theta = np.zeros(2), 0.0
     tip = ctl.tip_of(center, theta)
     previous = np.zeros(4)
@@ -136,9 +142,9 @@ def test_slew_limit_bounds_every_coils_change():
 
 def test_config_refuses_bad_values():
     with pytest.raises(ConfigError, match="reverse"):
-        ControllerConfig(reverse="backwards")
+        _law(reverse="backwards")
     with pytest.raises(ConfigError, match="gain_per_s"):
-        ControllerConfig(gain_per_s=0)
+        _law(gain_per_s=0)
 
 
 def test_predict_pose_without_friction_matches_the_model_plant():
@@ -192,7 +198,7 @@ def _closed_loop(path, plant_config, *, seconds, noise_mm=0.0, offset_mm=(0.0, 0
     ref = Reference(path)
     center, theta = start_pose(path, L_MM)
     plant = Plant(RIG, plant_config, rng=np.random.default_rng(seed), centre_m=(center + offset_mm) * 1e-3, theta=theta)
-    ctl = TipController(RIG)
+    ctl = TipController(RIG, _law())
     rng = np.random.default_rng(seed + 1)
     dt = 1.0 / rate
     errors = []
@@ -249,18 +255,18 @@ def _track_with_friction(config: ControllerConfig, seconds: float = 40.0) -> flo
 
 
 def test_integral_term_removes_the_friction_lag():
-    proportional = _track_with_friction(ControllerConfig(gain_per_s=2.0))
-    integral = _track_with_friction(ControllerConfig(gain_per_s=2.0, integral_gain_per_s2=1.0))
+    proportional = _track_with_friction(_law(gain_per_s=2.0))
+    integral = _track_with_friction(_law(gain_per_s=2.0, integral_gain_per_s2=1.0))
     # P lags by about (kinetic friction as a speed) / k = 1.5 / 2 mm; the integral removes most of it.
     assert 0.4 < proportional < 1.2
     assert integral < 0.4 * proportional
 
 
 def test_integral_is_bounded_by_the_feedback_limit():
-    ctl = TipController(RIG, ControllerConfig(gain_per_s=2.0, integral_gain_per_s2=1.0, feedback_limit_mm_s=4.0))
+    ctl = TipController(RIG, _law(gain_per_s=2.0, integral_gain_per_s2=1.0, feedback_limit_mm_s=4.0))
     far = _ref((30.0, 0.0))
     for _ in range(300):  # a large error that saturates the proportional term must not wind up
         ctl.step(np.array([0.0, 0.0]), 0.0, far, 1 / 30)
     assert np.linalg.norm(ctl._integral) * 1.0 <= 4.0 + 1e-9
     with pytest.raises(ConfigError):
-        ControllerConfig(integral_gain_per_s2=-1.0)
+        _law(integral_gain_per_s2=-1.0)

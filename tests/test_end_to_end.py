@@ -62,7 +62,7 @@ def test_simulate_calibrate_build_train_localize_eval(work, monkeypatch):
 
 def test_plan_servo_eval(work):
     msx("plan-path", "running", "--passes", "1", "--bite", "2", "--spacing", "3", "--speed", "2.0", "--out", work / "path.yaml")
-    msx("servo", "--sim", "--path", work / "path.yaml", "--log", work / "servo.h5", "--plant", "ideal", "--seconds", "6")
+    msx("servo", "--sim", "--path", work / "path.yaml", "--log", work / "servo.h5", "--localizer", "truth", "--set", "sim.plant=ideal", "--seconds", "6")
     log = read_servo_log(work / "servo.h5")
     assert len(log) > 100
     np.testing.assert_array_equal(log.log["currents_cmd_A"][-1], 0.0)  # the zeroing command is the last row

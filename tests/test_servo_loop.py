@@ -31,7 +31,13 @@ RIG = Rig()
 FAST = replace(PlantConfig.ideal(), substep_s=1 / 60)
 PATH = SuturePath(np.array([[-4.0, -1.0], [3.0, -1.0], [3.0, 2.0]]), 1.0)
 # The controller `msx servo` runs: integral action and the rig's friction fed forward.
-MSX_CONTROL = ControllerConfig(integral_gain_per_s2=1.0, friction_compensation=1.0)
+MSX_CONTROL = ControllerConfig()  # msx's law: integral action, the rig's friction fed forward
+PAPER_CONTROL = ControllerConfig(integral_gain_per_s2=0.0, friction_compensation=0.0)  # the paper's law
+
+
+def _safety(**changes) -> SafetyConfig:
+    """The supervisor without holds unless a test asks for them: most tests below judge the stop a hold would replace."""
+    return SafetyConfig(**{"recover_attempts": 0, **changes})
 
 
 def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None, loop=None, plant=FAST, polarity=None, controller=None, **driver_kw):
@@ -41,8 +47,8 @@ def _run(tmp_path, *, sensor=None, driver_cls=SimDriver, path=PATH, safety=None,
         driver = driver_cls(**driver_kw)
         camera.driver = driver
     result = run_servo(
-        path, RIG, source=camera, sensor=sensor or GroundTruthSensor(), controller=controller or TipController(RIG), driver=driver,
-        log_path=tmp_path / "servo.h5", safety=safety, loop=loop or LoopConfig(settle_s=0.5), polarity=polarity,
+        path, RIG, source=camera, sensor=sensor or GroundTruthSensor(), controller=controller or TipController(RIG, PAPER_CONTROL), driver=driver,
+        log_path=tmp_path / "servo.h5", safety=safety or _safety(), loop=loop or LoopConfig(settle_s=0.5), polarity=polarity,
     )
     return result, read_servo_log(tmp_path / "servo.h5"), driver, plant_obj
 
@@ -91,7 +97,7 @@ class _StaleAfter(GroundTruthSensor):
 
 
 def test_stale_localization_zeroes(tmp_path):
-    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), safety=SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None))
+    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), safety=_safety(stale_timeout_s=0.5, max_coast_mm=None))
     assert result.code == Status.STALE_LOCALIZATION
     assert 1.5 < result.t_s <= 1.6
     _assert_zeroed_last(log, Status.STALE_LOCALIZATION)
@@ -106,7 +112,7 @@ def test_a_blind_needle_stops_after_the_coast_distance_or_the_timeout_whichever_
     # At 1 mm/s the coasted tip has gone 0.5 mm after 0.5 s; at 0.1 mm/s the 2 s timeout comes first.
     # The prediction has the rig's friction, and so has the controller's feedforward: the model moves the needle as asked.
     path = SuturePath(PATH.waypoints_mm, speed_mm_s)
-    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), path=path, safety=SafetyConfig(stale_timeout_s=2.0, max_coast_mm=0.5),
+    result, log, driver, _ = _run(tmp_path, sensor=_StaleAfter(), path=path, safety=_safety(stale_timeout_s=2.0, max_coast_mm=0.5),
                                   controller=TipController(RIG, MSX_CONTROL), plant=replace(PlantConfig.ideal(RIG), substep_s=1 / 60))
     assert result.code == Status.STALE_LOCALIZATION and why in result.reason
     lost = log.events["t_s"][log.events["code"] == int(Status.LOCALIZATION_LOST)][0]
@@ -116,7 +122,7 @@ def test_a_blind_needle_stops_after_the_coast_distance_or_the_timeout_whichever_
 
 def test_leaving_the_workspace_zeroes(tmp_path):
     path = SuturePath(np.array([[7.0, 0.0], [20.0, 0.0]]), 2.0)
-    safety = SafetyConfig(workspace_margin_mm=25.0)  # workspace radius 17.5 mm
+    safety = _safety(workspace_margin_mm=25.0)  # workspace radius 17.5 mm
     result, log, driver, _ = _run(tmp_path, path=path, safety=safety)
     assert result.code == Status.OUTSIDE_WORKSPACE and "needle tip" in result.reason
     acquired = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_ACQUIRED)][0]
@@ -137,7 +143,7 @@ def test_a_polarity_swap_runs_away_and_is_stopped(tmp_path):
     # Without the polarity check (the paper's loop), a swapped localizer is only caught by the runaway.
     path = SuturePath(np.array([[0.0, 0.0], [10.0, 0.0]]), 1.0)
     result, log, driver, _ = _run(
-        tmp_path, path=path, sensor=_Flipped(), safety=SafetyConfig(max_tracking_error_mm=3.0), polarity=PolarityConfig(enabled=False)
+        tmp_path, path=path, sensor=_Flipped(), safety=_safety(max_tracking_error_mm=3.0), polarity=PolarityConfig(enabled=False)
     )
     assert result.code in (Status.TRACKING_LOST, Status.OUTSIDE_WORKSPACE)
     _assert_zeroed_last(log, result.code)
@@ -149,7 +155,7 @@ def test_a_swapped_localizer_is_caught_by_the_needles_response_to_the_currents(t
     path = SuturePath(np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]]), 1.0)
     sensor = _Flipped(noise_mm=0.2, noise_deg=1.0, rng=np.random.default_rng(1))
     result, log, driver, _ = _run(
-        tmp_path, path=path, sensor=sensor, safety=SafetyConfig(max_tracking_error_mm=30.0), polarity=PolarityConfig(start_prior=False)
+        tmp_path, path=path, sensor=sensor, safety=_safety(max_tracking_error_mm=30.0), polarity=PolarityConfig(start_prior=False)
     )
     assert result.code == Status.END_OF_PATH and result.zeroed
     reversals = log.events["t_s"][log.events["code"] == int(Status.POLARITY_REVERSED)]
@@ -262,7 +268,7 @@ def test_the_path_starts_once_the_needle_is_steady_near_the_start_and_the_search
 def test_a_localization_that_does_not_move_with_the_currents_stops_the_loop(tmp_path, polarity):
     # Acquisition off (the first localization is trusted wherever it is): the 2 s window of the
     # stillness check catches it, with or without the polarity monitor's per-tick evidence.
-    safety = SafetyConfig(max_tracking_error_mm=40.0, acquire_frames=0)
+    safety = _safety(max_tracking_error_mm=40.0, acquire_frames=0)
     result, log, driver, _ = _run(tmp_path, sensor=_StaticLookAlike(), safety=safety, plant=PlantConfig(), polarity=polarity,
                                   controller=TipController(RIG, MSX_CONTROL))
     assert result.code == Status.LOCALIZATION_UNRESPONSIVE and "does not move with the currents" in result.reason
@@ -285,7 +291,7 @@ class _BrokenStaticLookAlike(_StaticLookAlike):
 def test_a_look_alike_whose_track_is_broken_by_rejected_views_is_still_caught(tmp_path):
     # The stillness window runs on through the rejected views (in servo scene D seed 3 such a track,
     # broken every few ticks, followed the tissue's edge for 10 s while the needle went 20 mm on).
-    safety = SafetyConfig(max_tracking_error_mm=40.0, acquire_frames=0, reseed_frames=0)
+    safety = _safety(max_tracking_error_mm=40.0, acquire_frames=0, reseed_frames=0)
     result, log, driver, _ = _run(tmp_path, sensor=_BrokenStaticLookAlike(), safety=safety, plant=PlantConfig(),
                                   polarity=PolarityConfig(static_threshold=None), controller=TipController(RIG, MSX_CONTROL))
     assert result.code == Status.LOCALIZATION_UNRESPONSIVE and "moved 0.00 mm" in result.reason
@@ -339,7 +345,7 @@ class _HangsOnce(SimDriver):
 
 
 def test_a_hanging_driver_stops_and_the_zero_still_arrives(tmp_path):
-    result, log, driver, _ = _run(tmp_path, driver_cls=_HangsOnce, safety=SafetyConfig(driver_timeout_s=0.1, zero_timeout_s=2.0))
+    result, log, driver, _ = _run(tmp_path, driver_cls=_HangsOnce, safety=_safety(driver_timeout_s=0.1, zero_timeout_s=2.0))
     assert result.code == Status.DRIVER_ERROR and "did not answer within 0.1 s" in result.reason
     assert result.zeroed
     _assert_zeroed_last(log, Status.DRIVER_ERROR)
@@ -466,7 +472,7 @@ def test_serial_driver_in_the_loop_over_a_pty(tmp_path):
     emulator, port = open_pty_emulator()
     try:
         result = run_servo(
-            PATH, RIG, source=_StillSource(), sensor=_FixedSensor(), controller=TipController(RIG),
+            PATH, RIG, source=_StillSource(), sensor=_FixedSensor(), controller=TipController(RIG, PAPER_CONTROL),
             driver=SerialDriver(port, timeout_s=0.5), log_path=tmp_path / "servo.h5",
             loop=LoopConfig(max_seconds=0.5),
         )
@@ -498,7 +504,7 @@ def test_a_killed_run_leaves_a_readable_log(tmp_path):
         rig = Rig()
         path = SuturePath(np.array([[-4.0, 0.0], [4.0, 0.0]]), 0.2)
         cam, drv, _ = simulated_rig(path, rig, plant_config=replace(PlantConfig.ideal(), substep_s=1 / 60), rng=np.random.default_rng(0))
-        run_servo(path, rig, source=cam, sensor=GroundTruthSensor(), controller=TipController(rig), driver=drv,
+        run_servo(path, rig, source=cam, sensor=GroundTruthSensor(), controller=TipController(rig, ControllerConfig(integral_gain_per_s2=0.0, friction_compensation=0.0)), driver=drv,
                   log_path={str(tmp_path / "servo.h5")!r}, loop=LoopConfig(realtime=True))
     """)
     proc = subprocess.Popen([sys.executable, "-c", script], env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
@@ -542,13 +548,13 @@ def test_a_partly_seen_static_look_alike_is_carried_along_only_as_far_as_max_car
     # (max_coast_mm) and stops: at the path's 1 mm/s, after about 4 s of the path's 10.
     sensor = _PartialStaticLookAlike()
     sensor.start = None
-    safety = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=1.0)
+    safety = _safety(max_tracking_error_mm=40.0, max_coast_mm=1.0)
     result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=safety, plant=PlantConfig())
     assert result.code == Status.STALE_LOCALIZATION and result.t_s < 6.0
     assert any("only part of the needle seen while the model moved it" in r and "(limit 3 mm)" in r for r in log.event_reasons)
     np.testing.assert_array_equal(driver.applied_A, 0.0)
     # Unbounded (max_coast_mm and max_carry_mm None), the same run ends the path on the look-alike, the needle unseen.
-    unbounded = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=None, max_carry_mm=None)
+    unbounded = _safety(max_tracking_error_mm=40.0, max_coast_mm=None, max_carry_mm=None)
     sensor.start = None
     assert _run(tmp_path, sensor=sensor, safety=unbounded, plant=PlantConfig())[0].code == Status.END_OF_PATH
 
@@ -571,7 +577,7 @@ def test_a_rejected_view_does_not_renew_the_partial_view_carry(tmp_path):
     # servo scene D seed 2 the estimate crept on for 26 s ahead of a needle stuck at the tissue).
     sensor = _LookAlikeWithWrongScraps()
     sensor.start = None
-    safety = SafetyConfig(max_tracking_error_mm=40.0, max_coast_mm=1.0)
+    safety = _safety(max_tracking_error_mm=40.0, max_coast_mm=1.0)
     result, log, driver, _ = _run(tmp_path, sensor=sensor, safety=safety, plant=PlantConfig())
     assert int(Status.REJECTED_JUMP) in log.log["status"].tolist()
     assert result.code == Status.STALE_LOCALIZATION and result.t_s < 6.0
@@ -610,7 +616,7 @@ def test_a_short_partial_stretch_is_bridged_by_the_prediction(tmp_path):
     result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 1.5))
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
     # Taken as they are (midpoints 7.9 mm short), the same views are jumps the supervisor rejects.
-    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 1.5), safety=SafetyConfig(partial_view_slack_mm=None))
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 1.5), safety=_safety(partial_view_slack_mm=None))
     assert int(Status.REJECTED_JUMP) in log.log["status"].tolist()
 
 
@@ -621,7 +627,7 @@ def test_a_long_tail_only_stretch_is_placed_from_the_tail_where_the_prediction_p
     result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 6.0))
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
     # Without that, the views are partial: carried 3 mm, then no localization, and the loop stops.
-    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 6.0), safety=SafetyConfig(end_match_mm=None))
+    result, log, _, _ = _run(tmp_path, sensor=_TailOnlyFor(1.0, 6.0), safety=_safety(end_match_mm=None))
     assert result.code == Status.STALE_LOCALIZATION and 3.0 < result.t_s < 6.0
 
 
@@ -645,25 +651,25 @@ def test_a_needle_seen_through_a_still_window_is_carried_as_far_as_max_carry(tmp
     # friction included); allowed only the coast's 1 mm, the views fix nothing after 1 mm, the loop
     # coasts and stops.
     kw = dict(plant=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), controller=TipController(RIG, MSX_CONTROL))
-    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=SafetyConfig(max_coast_mm=1.0, max_carry_mm=4.0), **kw)
+    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=_safety(max_coast_mm=1.0, max_carry_mm=4.0), **kw)
     assert result.code == Status.END_OF_PATH and result.tip_rms_true_mm < 0.1
     err = np.linalg.norm(log.log["tip_measured_mm"] - log.log["tip_true_mm"], axis=1)[:-1]
     assert err.max() < 0.1 and int(Status.COASTING) not in log.log["status"].tolist()
-    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=SafetyConfig(max_coast_mm=1.0, max_carry_mm=None), **kw)
+    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=_safety(max_coast_mm=1.0, max_carry_mm=None), **kw)
     assert result.code == Status.STALE_LOCALIZATION and 2.0 < result.t_s < 4.5
     assert any("(limit 1 mm)" in r for r in log.event_reasons)
     # A carry limit shorter than the window's stretch stops the run as well, after that far.
-    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=SafetyConfig(max_coast_mm=1.0, max_carry_mm=2.0), **kw)
+    result, log, _, _ = _run(tmp_path, sensor=_ThroughAWindow(1.0, 4.0), safety=_safety(max_coast_mm=1.0, max_carry_mm=2.0), **kw)
     assert result.code == Status.STALE_LOCALIZATION and any("(limit 2 mm)" in r for r in log.event_reasons)
 
 
 def test_the_carry_limit_falls_back_to_the_coast_limit():
-    assert SafetyConfig(max_coast_mm=1.5, max_carry_mm=None).carry_limit_mm == 1.5
+    assert _safety(max_coast_mm=1.5, max_carry_mm=None).carry_limit_mm == 1.5
     assert SafetyConfig().carry_limit_mm == 3.0
-    assert SafetyConfig(max_coast_mm=1.5, max_carry_mm=5.0).carry_limit_mm == 5.0
-    assert SafetyConfig(max_coast_mm=None, max_carry_mm=None).carry_limit_mm is None
+    assert _safety(max_coast_mm=1.5, max_carry_mm=5.0).carry_limit_mm == 5.0
+    assert _safety(max_coast_mm=None, max_carry_mm=None).carry_limit_mm is None
     with pytest.raises(Exception, match="max_carry_mm"):
-        SafetyConfig(max_carry_mm=0.0)
+        _safety(max_carry_mm=0.0)
 
 
 class _StopsAtTheTissue(GroundTruthSensor):
@@ -696,7 +702,7 @@ def test_a_needle_sliding_into_the_tissue_is_not_held_at_its_edge(tmp_path, occl
     camera, driver, _ = simulated_rig(path, RIG, plant_config=replace(PlantConfig.ideal(RIG), substep_s=1 / 60), rng=np.random.default_rng(0))
     result = run_servo(path, RIG, source=camera, sensor=_StopsAtTheTissue(), controller=TipController(RIG, MSX_CONTROL), driver=driver,
                        log_path=tmp_path / "servo.h5", loop=LoopConfig(settle_s=0.5),
-                       safety=SafetyConfig(stuck_end_window_s=2.0 if stuck_ends else None),
+                       safety=_safety(stuck_end_window_s=2.0 if stuck_ends else None),
                        occluders_mm=[np.array([[-2.5, -15.0], [2.5, -15.0], [2.5, 15.0], [-2.5, 15.0]])] if occluded else None)
     log = read_servo_log(tmp_path / "servo.h5")
     err = np.linalg.norm(log.log["tip_true_mm"] - log.log["tip_ref_mm"], axis=1)[:-1]
@@ -734,7 +740,7 @@ def test_a_tail_that_runs_back_while_the_model_slides_the_needle_on_is_judged(tm
     # run in the dish is slow; once it went 1 mm back while the model slid the needle 1 mm on, the
     # rule takes the views for partial ones (the drift stops; what had drifted stays until a view corrects it).
     result, log, _, _ = _run(tmp_path, sensor=_TailRunsBack(), loop=LoopConfig(max_seconds=2.4),
-                             safety=SafetyConfig(stuck_end_wrong_way=wrong_way))
+                             safety=_safety(stuck_end_wrong_way=wrong_way))
     held = [(t, r) for t, c, r in zip(log.events["t_s"], log.events["code"], log.event_reasons) if c == Status.END_HELD]
     if wrong_way:
         assert held and all("the other way" in r for _, r in held) and all(1.0 < t <= 2.05 for t, _ in held)
@@ -825,7 +831,7 @@ def test_a_view_placed_from_an_edge_that_stays_put_is_carried_by_the_model(tmp_p
     assert err[t > held[0][0]].max() < at_found + 0.5
     # Without the check the views hold the estimate at the film's edge while the needle runs back under it,
     # 4 mm off within a second, until the stillness check stops the run.
-    result, log, _, _ = _run(tmp_path, sensor=_TailIntoAFilm(), safety=SafetyConfig(stuck_end_window_s=None), **kw)
+    result, log, _, _ = _run(tmp_path, sensor=_TailIntoAFilm(), safety=_safety(stuck_end_window_s=None), **kw)
     assert result.code == Status.LOCALIZATION_UNRESPONSIVE
     err = np.linalg.norm(log.log["tip_measured_mm"] - log.log["tip_true_mm"], axis=1)[:-1]
     assert err.max() > 3.0
@@ -849,7 +855,7 @@ def _hold_rows(log):
 
 
 def test_a_lost_localization_holds_with_the_coils_off_and_the_path_goes_on_once_the_needle_is_found_again(tmp_path):
-    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    safety = _safety(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
     result, log, driver, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 2.5)), safety=safety)
     assert result.code == Status.END_OF_PATH and result.holds == 1
     codes = log.events["code"].tolist()
@@ -876,7 +882,7 @@ def test_a_lost_localization_holds_with_the_coils_off_and_the_path_goes_on_once_
 
 
 def test_a_hold_that_does_not_find_the_needle_is_the_stop_it_stood_in_for(tmp_path):
-    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=3, recover_timeout_s=1.0)
+    safety = _safety(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=3, recover_timeout_s=1.0)
     result, log, driver, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 99.0)), safety=safety)
     assert result.code == Status.STALE_LOCALIZATION and "not found again" in result.reason
     assert result.holds == 1
@@ -887,7 +893,7 @@ def test_a_hold_that_does_not_find_the_needle_is_the_stop_it_stood_in_for(tmp_pa
 
 
 def test_holds_are_counted_and_the_last_loss_stops(tmp_path):
-    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    safety = _safety(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
     result, log, driver, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 2.0), (3.5, 99.0)), safety=safety)
     assert result.code == Status.STALE_LOCALIZATION and "not found again" not in result.reason
     assert result.holds == 1 and (log.events["code"] == int(Status.HOLD_STARTED)).sum() == 1
@@ -895,7 +901,7 @@ def test_holds_are_counted_and_the_last_loss_stops(tmp_path):
 
 
 def test_without_holds_a_lost_localization_stops_as_before(tmp_path):
-    result, log, _, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 2.5)), safety=SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None))
+    result, log, _, _ = _run(tmp_path, sensor=_BlindBetween((1.0, 2.5)), safety=_safety(stale_timeout_s=0.5, max_coast_mm=None))
     assert result.code == Status.STALE_LOCALIZATION and result.holds == 0 and not _hold_rows(log).any()
 
 
@@ -919,7 +925,7 @@ def test_a_view_that_does_not_move_with_the_currents_holds_and_is_taken_again_on
     # The first hold may take the judged view again (the needle may be held by the tissue, which the
     # model does not know); judged again, it is not the needle, and the second hold waits for another.
     # Unseen through two stillness windows the needle slides 9 mm on: the hold looks within 12 mm.
-    safety = SafetyConfig(max_tracking_error_mm=40.0, recover_attempts=3, recover_radius_mm=12.0)
+    safety = _safety(max_tracking_error_mm=40.0, recover_attempts=3, recover_radius_mm=12.0)
     result, log, driver, _ = _run(tmp_path, sensor=_LockedOnAnEdge(until_s=7.0), safety=safety, plant=PlantConfig(),
                                   controller=TipController(RIG, MSX_CONTROL))
     codes = log.events["code"]
@@ -945,7 +951,7 @@ class _BlindThenSwapped(_BlindBetween):
 
 def test_a_needle_found_again_keeps_the_tip_the_track_had(tmp_path):
     # The coils were off during the hold: the needle's tip is where it was, whatever the frames call it.
-    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    safety = _safety(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
     result, log, _, _ = _run(tmp_path, sensor=_BlindThenSwapped((1.0, 2.5)), safety=safety)
     assert result.code == Status.END_OF_PATH and result.holds == 1 and result.tip_rms_true_mm < 0.1
     found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]
@@ -969,7 +975,7 @@ class _BlindThenPartial(_BlindBetween):
 
 def test_a_hold_does_not_place_the_needle_from_a_partial_view(tmp_path):
     # A partial view placed from the estimate the loop lost the needle with would put it back there.
-    safety = SafetyConfig(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
+    safety = _safety(stale_timeout_s=0.5, max_coast_mm=None, recover_attempts=1)
     result, log, _, _ = _run(tmp_path, sensor=_BlindThenPartial((1.0, 2.5)), safety=safety)
     assert result.code == Status.END_OF_PATH and result.holds == 1
     found = log.events["t_s"][log.events["code"] == int(Status.NEEDLE_REACQUIRED)][0]

@@ -98,7 +98,7 @@ def test_recorded_labels_name_their_video_by_its_bytes(tmp_path):
     path = tmp_path / "p.yaml"
     assert msx_main.main(["plan-path", "waypoints", "-3,0", "3,0", "--speed", "1.0", "--out", str(path)]) == 0
     video = tmp_path / "rec.mp4"
-    assert msx_main.main(["servo", "--sim", "--path", str(path), "--log", str(tmp_path / "s.h5"), "--seconds", "0.5",
+    assert msx_main.main(["servo", "--sim", "--path", str(path), "--log", str(tmp_path / "s.h5"), "--seconds", "0.5", "--localizer", "truth",
                           "--record-video", str(video)]) == 0
     (labels_file,) = glob.glob(str(tmp_path / "rec.labels.h5"))
     assert read_labels(labels_file).video_fingerprint == video_fingerprint(video)

@@ -58,7 +58,7 @@ def test_a_signal_zeroes_the_coils_and_is_named(tmp_path, long_path, name):
     signum = getattr(signal, name)
     log = tmp_path / "servo.h5"
     # start_new_session: a SIGHUP sent by the test reaches this process only, as when its terminal closes.
-    proc = _msx("servo", "--sim", "--path", str(long_path), "--log", str(log), "--plant", "ideal", "--realtime",
+    proc = _msx("servo", "--sim", "--path", str(long_path), "--log", str(log), "--localizer", "truth", "--set", "sim.plant=ideal", "--set", "loop.realtime=true",
                 start_new_session=True)
     try:
         _wait_for_current(log, proc)
@@ -78,7 +78,7 @@ def test_a_signal_zeroes_the_coils_and_is_named(tmp_path, long_path, name):
 
 def test_a_second_signal_during_the_shutdown_still_leaves_the_zeroing_row(tmp_path, long_path):
     log = tmp_path / "servo.h5"
-    proc = _msx("servo", "--sim", "--path", str(long_path), "--log", str(log), "--plant", "ideal", "--realtime",
+    proc = _msx("servo", "--sim", "--path", str(long_path), "--log", str(log), "--localizer", "truth", "--set", "sim.plant=ideal", "--set", "loop.realtime=true",
                 start_new_session=True)
     try:
         _wait_for_current(log, proc)

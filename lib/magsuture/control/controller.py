@@ -82,7 +82,8 @@ class ControllerConfig:
         What to do when the tip must move backwards (see the module docstring).
     integral_gain_per_s2 : float
         ``k_i`` of the integral term against friction's steady lag, 1/s^2
-        (0: the paper's proportional-plus-feedforward law).
+        (0, with ``gain_per_s`` 1 and ``friction_compensation`` 0: the paper's
+        proportional-plus-feedforward law, ``configs/paper-law.yaml``).
     friction_compensation : float
         Fraction of the rig's sliding friction added to the asked body velocities
         (Coulomb feedforward: ``v + c f / c_t sat(v / ramp)``, likewise ``w``), so that
@@ -104,8 +105,8 @@ class ControllerConfig:
     feedback_limit_mm_s: float = 4.0
     tip_speed_limit_mm_s: float = 6.0
     reverse: str = "allow"
-    integral_gain_per_s2: float = 0.0
-    friction_compensation: float = 0.0
+    integral_gain_per_s2: float = 1.0
+    friction_compensation: float = 1.0
     friction_ramp_mm_s: float = 0.2
     damping: float = 2.0e-5
     damping_threshold: float = 5.0e-5

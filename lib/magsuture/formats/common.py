@@ -182,6 +182,30 @@ def require_keys(path: os.PathLike | str, body: Mapping[str, Any], keys: tuple[s
         raise FormatError(f"{path}: missing key(s) {', '.join(missing)}{loc}")
 
 
+def read_options_yaml(path: os.PathLike | str, what: str) -> dict[str, Any]:
+    """A hand-written options file: a YAML mapping of ``what`` (no stamp needed; ``msx_*`` keys are left out).
+
+    Only the file's shape is checked here; the keys and values are checked by whoever takes
+    them, naming the file.
+
+    Raises
+    ------
+    InputError
+        No such file, not YAML, or not a mapping.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file; expected a YAML mapping of {what}")
+    try:
+        loaded = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:  # a binary file is no YAML either
+        raise InputError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    loaded = loaded or {}
+    if not isinstance(loaded, dict):
+        raise InputError(f"{path}: expected a mapping of {what}, found {type(loaded).__name__}")
+    return {k: v for k, v in loaded.items() if not str(k).startswith("msx_")}
+
+
 def reject_unknown_keys(path: os.PathLike | str, body: Mapping[str, Any], allowed: tuple[str, ...] | set[str], where: str = "") -> None:
     """Refuse a mapping with keys outside ``allowed`` (typos must not pass silently)."""
     unknown = sorted(set(body) - set(allowed))

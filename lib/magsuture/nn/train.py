@@ -102,6 +102,10 @@ class TrainConfig:
         Evaluate on the held-out videos every this many epochs (and at the end).
     checkpoint_every_s : float
         Save ``checkpoint.pt`` at least this often.
+    augment : AugmentConfig
+        The training samples' augmentation (``augment:`` in ``--config``, its own keys).
+    loss : LossConfig
+        The loss's terms and weights (``loss:`` in ``--config``, its own keys).
     """
 
     preset: str | None = None

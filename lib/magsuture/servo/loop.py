@@ -118,12 +118,14 @@ class LoopConfig:
     progress_interval_s: float = 0.5
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise ConfigError(f"--rate must be a positive number of Hz; got {self.rate_hz}")
-        if self.max_seconds is not None and not self.max_seconds > 0:
-            raise ConfigError(f"--seconds must be positive; got {self.max_seconds}")
-        if not self.settle_s >= 0:
-            raise ConfigError(f"settle_s must be >= 0; got {self.settle_s}")
+        if not (math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 1000):
+            raise ConfigError(f"loop: rate_hz must be a number of Hz in (0, 1000] (no camera gives more frames); got {self.rate_hz}")
+        if self.max_seconds is not None and not (math.isfinite(self.max_seconds) and self.max_seconds > 0):
+            raise ConfigError(f"loop: max_seconds must be positive; got {self.max_seconds}")
+        if not (math.isfinite(self.progress_interval_s) and self.progress_interval_s > 0):
+            raise ConfigError(f"loop: progress_interval_s must be positive; got {self.progress_interval_s}")
+        if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
+            raise ConfigError(f"loop: settle_s must be >= 0; got {self.settle_s}")
 
     @property
     def period_s(self) -> float:
@@ -528,8 +530,9 @@ class _Run:
     def _hold_instead(self, verdict: Assessment, predicted: tuple[np.ndarray, float] | None, t: float) -> bool:
         """TRACK -> HOLD instead of a stop for a lost localization, while holds are left: coils off, the needle looked for again."""
         safety = self.safety
+        # A hold acquires the needle again as the start does: without an acquisition there are none.
         if (verdict.stop is None or verdict.stop.code not in RECOVERABLE or self.holds >= int(safety.recover_attempts)
-                or (predicted is None and self.track.anchor is None)):
+                or not int(safety.acquire_frames) or (predicted is None and self.track.anchor is None)):
             return False
         self.holds += 1
         anchor = self.track.anchor

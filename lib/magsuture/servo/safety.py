@@ -232,7 +232,8 @@ class SafetyConfig:
     recover_attempts : int
         How many times a run may hold instead of stopping for a lost localization
         (:data:`RECOVERABLE`): the coils off, the path's clock stopped, the needle acquired
-        again (0: every such loss stops the run).
+        again (0: every such loss stops the run). A hold acquires the needle as the start
+        does, so without an acquisition (``acquire_frames`` 0) there are no holds.
     recover_timeout_s : float
         Longest a hold may look for the needle before it is the stop it stood in for.
     recover_radius_mm, recover_max_deg : float
@@ -275,7 +276,7 @@ class SafetyConfig:
     stuck_end_max_fraction: float = 0.3
     stuck_end_hold_mm: float = 0.5
     stuck_end_wrong_way: bool = True
-    recover_attempts: int = 0
+    recover_attempts: int = 3
     recover_timeout_s: float = 5.0
     recover_radius_mm: float = 8.0
     recover_max_deg: float = 30.0
@@ -302,8 +303,6 @@ class SafetyConfig:
             raise ConfigError(f"safety: acquire_frames must be a whole number; got {self.acquire_frames}")
         if int(self.recover_attempts) != self.recover_attempts:
             raise ConfigError(f"safety: recover_attempts must be a whole number; got {self.recover_attempts}")
-        if self.recover_attempts and not int(self.acquire_frames):
-            raise ConfigError("safety: recover_attempts needs acquire_frames > 0 (a hold acquires the needle again as at the start)")
 
     @property
     def carry_limit_mm(self) -> float | None:
