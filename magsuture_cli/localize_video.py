@@ -86,7 +86,7 @@ def _parse_frames(spec: str | None) -> tuple[int, int | None]:
 @click.option("--out-dir", type=click.Path(file_okay=False), default=None, help="Folder for one poses file per video (several videos).")
 @click.option("--dish", type=click.Path(dir_okay=False, exists=True), default=None,
               help="dish.yaml from calibrate-dish [default: VIDEO stem + .dish.yaml when it exists, else calibrate automatically, with a warning].")
-@click.option("--model", default=None, help="Model directory or name under models/ [default: the shipped model].")
+@click.option("--model", default=None, help="Model directory or name under models/ [default: the project's (msx.yaml here), else the shipped model].")
 @click.option("--config", "config_file", type=click.Path(dir_okay=False, exists=True), default=None, help="YAML of localizer options (LocalizerConfig keys).")
 @click.option("--frames", default=None, help="Frame range, e.g. 0-500 (inclusive), 100- or -500.")
 @click.option("--resume", is_flag=True, help="Continue an interrupted poses file after its last frame (same video, dish, model, options and first frame).")
@@ -128,6 +128,10 @@ def command(videos, out, out_dir, dish, model, config_file, frames, resume, over
         raise click.UsageError("--out takes one video; use --out-dir for several")
     start, stop = _parse_frames(frames)
     dbg = _parse_debug_frames(debug_frames)
+    if model is None:
+        from magsuture.project import find_project
+
+        model = find_project().model
     model_dir = resolve_model_dir(model)
     dishes = {Path(v): Path(dish) if dish else (_dish_beside(Path(v)) if _dish_beside(Path(v)).is_file() else None) for v in videos}
     model_files = [p for p in model_dir.iterdir() if p.is_file()]

@@ -20,14 +20,16 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--source", default=None, help=_SOURCE_HELP)
 @click.option("--driver", default=None, help=_DRIVER_HELP)
 @click.option("--driver-option", "driver_options", multiple=True, metavar="KEY=VALUE", help="Keyword argument for a plugin driver (repeatable).")
-@click.option("--localizer", type=click.Choice(["network", "truth"]), default="network", show_default=True,
-              help="Pose sensor: the network pipeline, or (--sim only) the simulation's true pose.")
+@click.option("--localizer", type=click.Choice(["network", "truth"]), default=None,
+              help="Pose sensor: the network pipeline (the default), or (--sim only) the simulation's true pose.")
 @click.option("--model", default=None, help="Network localizer: model directory or name [default: the shipped model].")
 @click.option("--dish", "dish_file", type=click.Path(exists=True, dir_okay=False), default=None, help="On a rig: dish.yaml (msx calibrate-dish; a simulation calibrates its own).")
 @click.option("--config", "config_file", type=click.Path(exists=True, dir_okay=False), default=None,
               help="YAML of the loop's options by section: loop, controller, safety, polarity, sim, localizer (docs/options.md), e.g. configs/paper-law.yaml.")
 @click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE", help="Override one option of --config, e.g. --set safety.recover_attempts=0 (repeatable).")
-@click.option("--rig", "rig_name", default="default", help="Rig name or rig YAML (the controller's model).")
+@click.option("--rig", "rig_name", default=None, help="Rig name or rig YAML (the controller's model) [default: the project's, else default].")
+@click.option("--project", "project_file", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="The lab's defaults (rig, source, driver, dish, model, localizer, servo config) [default: msx.yaml here, if any].")
 @click.option("--category", type=click.Choice(["A", "B", "C", "D"]), default="A", help="Simulation: the scene's environment (paper Sec. V-B).")
 @click.option("--seed", type=Number(0, 2**32 - 1, integer=True), default=0, help="Simulation: seed of the scene, the plant's mismatch and the noise.")
 @click.option("--seconds", "max_seconds", type=Number(0, 7 * 86400, min_open=True), default=None, help="Stop after this many seconds even if the path is not done.")
@@ -37,7 +39,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=Number(1, 100000, integer=True), default=1, show_default=True, help="With --record-video: keep one frame in this many.")
 def command(ctx, path_file, log_file, sim, source, driver, driver_options, localizer, model, dish_file, config_file, overrides, rig_name,
-            category, seed, max_seconds, threads, backend, record_video, record_every) -> None:
+            project_file, category, seed, max_seconds, threads, backend, record_video, record_every) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
     The coils stay off until the needle is found, steady, at the path's start
@@ -48,6 +50,8 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
     first holds (safety.recover_attempts times a run): coils zeroed, the path's
     clock stopped, the needle found again near where it was lost, then the path
     goes on. Every other option is a key of --config or --set (docs/options.md).
+    A project file (msx.yaml here, or --project) gives the rig's defaults, so that
+    on a rig `msx servo --path P --log L` runs its camera, coils and network.
     Exits 1 on a safety stop.
     """
     import time
@@ -64,7 +68,22 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
     from magsuture_cli._common import progress_interval_s, stderr_is_terminal
     from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, rig_file_text, servo_plant
 
+    from magsuture.project import find_project
+
+    project = find_project(project_file)
+    if project.path is not None:
+        click.echo(project.describe(), err=True)
+    if not sim:
+        source, driver = source or project.source, driver or project.driver
     source, driver = _frames_and_coils(ctx, sim, source, driver)
+    if not driver_options and project.driver_options and driver == project.driver:
+        driver_options = tuple(f"{k}={v}" for k, v in project.driver_options.items())
+    rig_name = rig_name or project.rig or "default"
+    model = model or project.model
+    localizer = localizer or project.localizer or "network"
+    config_file = config_file or project.servo
+    if dish_file is None and source != "sim":
+        dish_file = project.dish
     config = _read_config(config_file, overrides)
     options_source = " with ".join([*([config_file] if config_file else []), *(["--set"] if overrides else [])])
     if config.localizer and localizer != "network":
@@ -72,7 +91,8 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
     path = read_path(path_file)
     rig = load_rig(rig_name)
     rng = np.random.default_rng(seed)
-    _check_outputs(log_file, record_video, source, inputs=[path_file, rig_name if Path(rig_name).is_file() else None, config_file, dish_file])
+    _check_outputs(log_file, record_video, source, inputs=[path_file, rig_name if Path(rig_name).is_file() else None, config_file, dish_file,
+                                                           project.path])
     # Checked here, before any current can flow: a hand-written path may leave the workspace or ask
     # for more speed than the coils give (msx plan-path refuses such a path; a file can be edited).
     try:
@@ -104,6 +124,8 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
     environment = category if source == "sim" else "rig"
     attrs = {"rig_yaml": rig_file_text(rig_name), "environment": environment, "source": source, "driver": driver, "localizer": localizer,
              "path_file": str(path_file), "plant": sim_cfg.plant if source == "sim" else "none", "seed": int(seed)}
+    if project.path is not None:
+        attrs["project_file"] = str(project.path)
     if config.localizer:
         import json
 
@@ -180,7 +202,7 @@ def _frames_and_coils(ctx: click.Context, sim: bool, source: str | None, driver:
     if source is None or driver is None:
         missing = " and ".join(f"--{n}" for n, v in (("source", source), ("driver", driver)) if v is None)
         raise click.UsageError(f"no {missing} given: --sim runs the simulation; on a rig give the camera and the coils, "
-                               "e.g. --source camera:0 --driver serial:/dev/ttyUSB0")
+                               "e.g. --source camera:0 --driver serial:/dev/ttyUSB0 (or name them in the project file msx.yaml)")
     if (source == "sim") != (driver == "sim"):
         raise click.UsageError(f"--source {source} with --driver {driver}: the simulated plant moves only with --driver sim, "
                                "and --driver sim drives only --source sim")

@@ -16,7 +16,7 @@ FLOORS = [
     {"errors", "normalization", "__version__"},
     {"geometry", "video", "models_dir"},
     {"formats"},
-    {"rig", "calib"},
+    {"rig", "calib", "project"},
     {"nn"},
     {"localize"},
     {"masks", "control", "sim"},
