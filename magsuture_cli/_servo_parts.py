@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from magsuture.errors import InputError
 
-__all__ = ["servo_plant", "make_source", "make_driver", "make_sensor", "rig_file_text"]
+__all__ = ["servo_plant", "make_source", "make_driver", "make_sensor", "parse_driver_options", "rig_file_text"]
 
 
 def rig_file_text(name_or_path: str) -> str:
@@ -82,8 +84,8 @@ def make_source(spec: str, path, rig, plant_config, rng, category: str, *, rende
     raise InputError(f"--source {spec!r}: expected sim, video:FILE or camera:N")
 
 
-def make_driver(spec: str, options: tuple[str, ...], rig):
-    """The coil driver for ``--driver`` (not ``sim``)."""
+def make_driver(spec: str, options: Mapping[str, Any], rig):
+    """The coil driver for ``--driver`` (not ``sim``); ``options`` are a plugin driver's keyword arguments."""
     from magsuture.servo.drivers import DryRunDriver, SerialDriver, load_driver_plugin
 
     if spec == "dry-run":
@@ -93,22 +95,20 @@ def make_driver(spec: str, options: tuple[str, ...], rig):
         if not port:
             raise InputError("--driver serial:PORT needs a port, e.g. serial:/dev/ttyUSB0")
         return SerialDriver(port, n_coils=rig.n_coils)
+    return load_driver_plugin(spec, dict(options))
+
+
+def parse_driver_options(pairs: tuple[str, ...]) -> dict[str, Any]:
+    """``--driver-option KEY=VALUE`` pairs as keyword arguments, each value read as YAML."""
+    from magsuture.formats.common import yaml_scalar
+
     parsed = {}
-    for item in options:
+    for item in pairs:
         key, sep, value = item.partition("=")
         if not sep or not key.isidentifier():
             raise InputError(f"--driver-option {item!r}: expected KEY=VALUE")
-        parsed[key] = _literal(value)
-    return load_driver_plugin(spec, parsed)
-
-
-def _literal(text: str):
-    import yaml
-
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError:
-        return text
+        parsed[key] = yaml_scalar(value)
+    return parsed
 
 
 def make_sensor(kind: str, source: str, noise_mm: float, noise_deg: float, latency_s: float, dropout: float, rng, *,

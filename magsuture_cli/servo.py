@@ -13,7 +13,6 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 
 
 @click.command("servo")
-@click.pass_context
 @click.option("--path", "path_file", type=click.Path(exists=True, dir_okay=False), required=True, help="Reference path YAML (msx plan-path).")
 @click.option("--log", "log_file", type=click.Path(dir_okay=False), required=True, help="servo.h5 to write as the loop runs.")
 @click.option("--sim", is_flag=True, help="Simulate: the plant is both the frame source and the coils.")
@@ -38,7 +37,7 @@ _DRIVER_HELP = "Coils: sim (the plant), dry-run (log only), serial:PORT (docs/co
 @click.option("--record-video", type=click.Path(dir_okay=False), default=None,
               help="Also write the frames the loop reads to this video (.mp4/.avi); in simulation their exact labels go beside it (FILE.labels.h5), ready for build-masks.")
 @click.option("--record-every", type=Number(1, 100000, integer=True), default=1, show_default=True, help="With --record-video: keep one frame in this many.")
-def command(ctx, path_file, log_file, sim, source, driver, driver_options, localizer, model, dish_file, config_file, overrides, rig_name,
+def command(path_file, log_file, sim, source, driver, driver_options, localizer, model, dish_file, config_file, overrides, rig_name,
             project_file, category, seed, max_seconds, threads, backend, record_video, record_every) -> None:
     """Steer the needle's tip along PATH, logging every tick to LOG.
 
@@ -66,7 +65,8 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
     from magsuture.rig import load_rig
     from magsuture.servo.loop import run_servo
     from magsuture_cli._common import progress_interval_s, stderr_is_terminal
-    from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, rig_file_text, servo_plant
+    from magsuture.servo.config import config_source
+    from magsuture_cli._servo_parts import make_driver, make_sensor, make_source, parse_driver_options, rig_file_text, servo_plant
 
     from magsuture.project import find_project
 
@@ -75,9 +75,7 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
         click.echo(project.describe(), err=True)
     if not sim:
         source, driver = source or project.source, driver or project.driver
-    source, driver = _frames_and_coils(ctx, sim, source, driver)
-    if not driver_options and project.driver_options and driver == project.driver:
-        driver_options = tuple(f"{k}={v}" for k, v in project.driver_options.items())
+    source, driver = _frames_and_coils(sim, source, driver)
     rig_name = rig_name or project.rig or "default"
     model = model or project.model
     localizer = localizer or project.localizer or "network"
@@ -85,7 +83,7 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
     if dish_file is None and source != "sim":
         dish_file = project.dish
     config = _read_config(config_file, overrides)
-    options_source = " with ".join([*([config_file] if config_file else []), *(["--set"] if overrides else [])])
+    options_source = config_source(config_file, overrides)
     if config.localizer and localizer != "network":
         raise InputError(f"{options_source}: localizer options apply to --localizer network only")
     path = read_path(path_file)
@@ -115,7 +113,9 @@ def command(ctx, path_file, log_file, sim, source, driver, driver_options, local
 
         dish = read_dish(dish_file)
     if driver != "sim":
-        drv = make_driver(driver, driver_options, rig)
+        # The project's driver options go with the project's driver, unless --driver-option gives others.
+        kwargs = parse_driver_options(driver_options) if driver_options or driver != project.driver else dict(project.driver_options)
+        drv = make_driver(driver, kwargs, rig)
     sim_cfg = config.sim
     sensor = make_sensor(localizer, source, sim_cfg.noise_mm, sim_cfg.noise_deg, sim_cfg.latency_s, sim_cfg.dropout, rng, dish=dish,
                          model=model, backend=backend, threads=threads, settings=dict(config.localizer),
@@ -186,7 +186,7 @@ def _servo_path_check():
     return FeasibilityConfig(clearance_mm=0.0, speed_margin=1.0)
 
 
-def _frames_and_coils(ctx: click.Context, sim: bool, source: str | None, driver: str | None) -> tuple[str, str]:
+def _frames_and_coils(sim: bool, source: str | None, driver: str | None) -> tuple[str, str]:
     """``(source, driver)`` from ``--sim``, ``--source`` and ``--driver``; a missing or conflicting one is a usage error.
 
     Nothing is simulated unless asked: ``msx servo --path P --log L`` on a rig must not run a

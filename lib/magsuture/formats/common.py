@@ -182,6 +182,17 @@ def require_keys(path: os.PathLike | str, body: Mapping[str, Any], keys: tuple[s
         raise FormatError(f"{path}: missing key(s) {', '.join(missing)}{loc}")
 
 
+def yaml_scalar(text: str) -> Any:
+    """A value a person typed on the command line (``KEY=VALUE``), read as YAML: ``null``, flags, numbers, lists;
+    anything that is not YAML stays the text itself."""
+    if not text.strip():
+        return None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
 def read_options_yaml(path: os.PathLike | str, what: str) -> dict[str, Any]:
     """A hand-written options file: a YAML mapping of ``what`` (no stamp needed; ``msx_*`` keys are left out).
 

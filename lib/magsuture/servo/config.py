@@ -25,16 +25,14 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import yaml
-
 from magsuture.control.controller import ControllerConfig
 from magsuture.errors import ConfigError
-from magsuture.formats.common import read_options_yaml, reject_unknown_keys, typed_options
+from magsuture.formats.common import read_options_yaml, reject_unknown_keys, typed_options, yaml_scalar
 from magsuture.servo.loop import LoopConfig
 from magsuture.servo.polarity import PolarityConfig
 from magsuture.servo.safety import SafetyConfig
 
-__all__ = ["SECTIONS", "ServoConfig", "SimConfig", "parse_overrides", "read_servo_config"]
+__all__ = ["SECTIONS", "ServoConfig", "SimConfig", "config_source", "parse_overrides", "read_servo_config"]
 
 
 @dataclass(frozen=True)
@@ -147,7 +145,6 @@ class ServoConfig:
     def to_dict(self) -> dict[str, Any]:
         """``{section: {key: value}}``, every value resolved (what :meth:`from_mapping` reads back)."""
         out = {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
-        out["sim"]["plant_options"] = dict(self.sim.plant_options)
         out["localizer"] = dict(self.localizer)
         return out
 
@@ -169,12 +166,13 @@ def parse_overrides(pairs: Iterable[str], *, option: str = "--set") -> dict[str,
         if not eq or not dot or not section or not name:
             raise ConfigError(f"{option} {pair!r}: expected SECTION.KEY=VALUE, e.g. safety.max_carry_mm=2 (sections: "
                               f"{', '.join((*SECTIONS, 'localizer'))})")
-        try:
-            value = yaml.safe_load(text) if text.strip() else None
-        except yaml.YAMLError:
-            value = text
-        out.setdefault(section, {})[name] = value
+        out.setdefault(section, {})[name] = yaml_scalar(text)
     return out
+
+
+def config_source(path: os.PathLike | str | None, overrides: Iterable[str] = ()) -> str:
+    """Where a configuration's values came from, for messages: ``FILE``, ``--set``, ``FILE with --set`` or ``""``."""
+    return " with ".join(([str(path)] if path is not None else []) + (["--set"] if list(overrides) else []))
 
 
 def read_servo_config(path: os.PathLike | str | None, overrides: Iterable[str] = ()) -> ServoConfig:
@@ -189,7 +187,7 @@ def read_servo_config(path: os.PathLike | str | None, overrides: Iterable[str] =
     """
     body = _read_sections(Path(path)) if path is not None else {}
     overrides = list(overrides)
-    source = " with ".join(([str(path)] if path is not None else []) + (["--set"] if overrides else [])) or "defaults"
+    source = config_source(path, overrides) or "defaults"
     for section, values in parse_overrides(overrides).items():
         if section in body and not isinstance(body[section], Mapping):
             raise ConfigError(f"{source}: {section} must be a mapping; got {body[section]!r}")

@@ -337,7 +337,7 @@ class _Run:
         self.events: list[tuple[float, str]] = []
         self.sums = {"true": 0.0, "n_true": 0, "meas": 0.0, "n_meas": 0}
         self.counters = {"ticks": 0, "misses": 0}
-        self.phase = Phase.ACQUIRE if self.acquisition is not None else Phase.TRACK
+        self.stopping = False  # the run has ended: the coils are being zeroed
         self.holds = 0  # holds taken instead of a stop for a lost localization
         self.held_s = 0.0  # loop time spent in finished holds
         self.recovery: StartAcquisition | None = None  # while holding: the acquisition that looks for the needle again
@@ -348,6 +348,15 @@ class _Run:
         self.t = 0.0
         self.k = 0
         self.stage = "startup"
+
+    @property
+    def phase(self) -> Phase:
+        """Where the run stands: before the path's clock starts, in a hold, tracking, or stopping."""
+        if self.stopping:
+            return Phase.STOP
+        if self.t_path0 is None:
+            return Phase.ACQUIRE
+        return Phase.HOLD if self.recovery is not None else Phase.TRACK
 
     def event(self, code: Status, reason: str, at: float) -> None:
         self.events.append((at, reason))
@@ -381,7 +390,7 @@ class _Run:
         finally:
             if stop is None:  # e.g. SystemExit or GeneratorExit
                 stop = Stop(Status.EXCEPTION, f"loop left during {self.stage}")
-            self.phase = Phase.STOP
+            self.stopping = True
             with _stop_signals_deferred():
                 at = self.clock.now(self.k) if self.loop.realtime else self.t
                 zeroed = _shutdown(self.guard, self.writer, stop, self.k, at, self.last, self.event, self.safety)
@@ -512,7 +521,6 @@ class _Run:
             return None, measurement, True
         if self.phase is Phase.ACQUIRE:
             self.t_path0 = t
-            self.phase = Phase.TRACK
             self.event(Status.NEEDLE_ACQUIRED, step.note, t)
             return None, measurement, False
         # The path goes on from where it stood; nothing judged before the hold carries over.
@@ -522,7 +530,6 @@ class _Run:
         self.t_path0 += t - self.hold_t0
         self.held_s += t - self.hold_t0
         self.recovery = None
-        self.phase = Phase.TRACK
         self.track.regain()
         self.event(Status.NEEDLE_REACQUIRED, f"{step.note}; the path goes on", t)
         return None, measurement, False
@@ -545,7 +552,6 @@ class _Run:
         self.unresponsive_holds += int(unresponsive)
         self.recovery = StartAcquisition(safety, np.asarray(lost_at[0], dtype=float), float(lost_at[1]), recovering=verdict.stop,
                                          avoid_center_mm=look_alike, avoid_mm=safety.still_min_predicted_mm)
-        self.phase = Phase.HOLD
         self.hold_t0 = t
         c = self.recovery.start_center_mm
         self.event(Status.HOLD_STARTED, (
