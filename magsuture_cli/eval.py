@@ -120,6 +120,7 @@ def print_comparison(comparison, old_label: str) -> None:
             cells.append(f"[{colour}]{text}[/{colour}]" if colour else text)
         table.add_row(name if scope != "overall" else "[bold]all[/bold]", pose, *cells)
     console.print(table)
+    print_chance(by_key, heads)
     counts = {"better": 0, "worse": 0}
     for d in comparison.differences:
         if d.metric in {h.metric for h in heads} and d.verdict in counts:
@@ -128,6 +129,32 @@ def print_comparison(comparison, old_label: str) -> None:
     for label, keys in (("only in the new report", comparison.only_new), ("only in the old report", comparison.only_old)):
         if keys:
             console.print(f"[dim]{label}: {', '.join('/'.join(k for k in key if k) for key in keys)}[/dim]", highlight=False)
+
+
+def print_chance(by_key: dict, heads) -> None:
+    """Each category's change with its 95% interval over the clips both reports scored (where there are two or more)."""
+    from rich.table import Table
+
+    shown = [h for h in heads if h.metric in ("no_detection_rate", "incorrect_detection_rate", "rms_center_mm", "flip_rate")]
+    rows = [(key, diffs) for key, diffs in by_key.items() if any(d.n_clips for d in diffs.values())]
+    if not rows or not shown:
+        return
+    table = Table(title="a category's change and its 95% interval over its clips: better or worse only where the interval excludes 0")
+    for name in ("name", "pose", "clips", *(h.header for h in shown)):
+        table.add_column(name, justify="left" if name in ("name", "pose") else "right")
+    for (scope, name, pose), diffs in rows:
+        cells = []
+        for h in shown:
+            d = diffs.get(h.metric)
+            if d is None or not (d.n_clips and math.isfinite(d.delta) and math.isfinite(d.low)):
+                cells.append("-")
+                continue
+            text = f"{d.delta * h.scale:+.{h.digits}f} [{d.low * h.scale:+.{h.digits}f}, {d.high * h.scale:+.{h.digits}f}]"
+            colour = {"better": "green", "worse": "red"}.get(d.verdict)
+            cells.append(f"[{colour}]{text}[/{colour}]" if colour else text)
+        n = max(d.n_clips for d in diffs.values())
+        table.add_row(name if scope != "overall" else "[bold]all[/bold]", pose, str(n), *cells)
+    _console().print(table)
 
 
 def _model_predict_fn(model_dir: Path, backend: str, threads: int):

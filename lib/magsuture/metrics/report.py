@@ -24,7 +24,7 @@ import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +32,7 @@ from magsuture.errors import FormatError, InputError
 from magsuture.formats.common import atomic_path, check_stamp, stamp
 from magsuture.metrics.control import CONTROL_METRICS
 from magsuture.metrics.localization import LOCALIZATION_METRICS
+from magsuture.metrics.paired import category_intervals
 from magsuture.metrics.segmentation import SEGMENTATION_METRICS
 
 __all__ = [
@@ -288,7 +289,13 @@ def read_report(path: os.PathLike | str) -> Report:
 
 @dataclass(frozen=True)
 class Difference:
-    """One metric of one row in two reports: ``delta = new - old``; ``verdict`` better/worse/same/''."""
+    """One metric of one row in two reports: ``delta = new - old``; ``verdict`` better/worse/same/''.
+
+    For a localization report's category and overall rows, ``low`` and ``high``
+    bound the change's 95% interval over the ``n_clips`` clips both reports
+    scored (:mod:`magsuture.metrics.paired`), and the verdict is better or worse
+    only when the interval excludes zero; elsewhere they are NaN and 0.
+    """
 
     scope: str
     name: str
@@ -298,6 +305,9 @@ class Difference:
     new: float
     delta: float
     verdict: str
+    low: float = math.nan
+    high: float = math.nan
+    n_clips: int = 0
 
 
 @dataclass
@@ -347,6 +357,10 @@ def compare_reports(
         Relative and absolute differences below which a value counts as the same
         (round-off, e.g. 1e-15 mm, is no change).
 
+    Localization reports' category and overall rows are judged on their clips
+    (:mod:`magsuture.metrics.paired`): a change is better or worse only when its
+    95% interval over the clips both reports scored excludes zero.
+
     Raises
     ------
     InputError
@@ -364,6 +378,9 @@ def compare_reports(
 
     old_rows = {key(r): r for r in old.rows}
     new_keys = [key(r) for r in new.rows]
+    chance = {}
+    if new.kind == "localization":
+        chance = category_intervals(new.rows, old.rows, {m: direction(m) for m in names})
     diffs = []
     for r in new.rows:
         o = old_rows.get(key(r))
@@ -372,7 +389,12 @@ def compare_reports(
         for m in names:
             a, b = float(o[m]), float(r[m])
             delta = b - a if math.isfinite(a) and math.isfinite(b) else math.nan
-            diffs.append(Difference(r["scope"], r["name"], r.get("pose", ""), m, a, b, delta, _verdict(m, a, b, rel_tol, abs_tol)))
+            d = Difference(r["scope"], r["name"], r.get("pose", ""), m, a, b, delta, _verdict(m, a, b, rel_tol, abs_tol))
+            interval = chance.get(key(r), {}).get(m)
+            if interval is not None and interval.verdict and d.verdict in ("better", "worse", "same"):
+                d = replace(d, verdict=interval.verdict if d.verdict != "same" else "same", low=interval.low,
+                            high=interval.high, n_clips=interval.n_clips)
+            diffs.append(d)
     return Comparison(
         kind=new.kind,
         differences=diffs,
