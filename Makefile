@@ -16,7 +16,7 @@ DATA ?= data
 MODEL ?= models/msx-fast-sim
 TRAIN_SIZE ?= 256
 
-.PHONY: help venv test test-all demo clean bench data masks model endnet model-wide eval eval-shift servo-eval servo-rec model-servo options
+.PHONY: help venv test test-all demo clean bench data masks model endnet model-wide eval eval-shift rank servo-eval servo-rec model-servo options
 
 help: ## List the targets
 	@grep -E '^[a-zA-Z_/.%-]+:.*?## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | awk -F'\t' '{printf "  \033[1m%-16s\033[0m %s\n", $$1, $$2}'
@@ -93,12 +93,24 @@ eval: $(STAMP) ## Localize fresh clips of every category (datasets/sim-eval.yaml
 SHIFT_DISH ?= truth
 eval-shift: $(STAMP) ## As eval, on a held-out look never trained on (datasets/sim-shift.yaml); the true dish unless SHIFT_DISH=auto
 	$(MSX) simulate dataset --recipe datasets/sim-shift.yaml --out $(DATA)/sim-shift
-	if [ "$(SHIFT_DISH)" = truth ]; then for l in $(DATA)/sim-shift/*.labels.h5; do \
-	  $(MSX) -q calibrate-dish $${l%.labels.h5}.mp4 --out $${l%.labels.h5}.dish.yaml $$($(BIN)/python -c \
-	    "import sys; from magsuture.formats.labels import read_labels; d = read_labels(sys.argv[1]).dish; print('--center', *d.center_px, '--radius', d.radius_px)" $$l); \
-	done; else rm -f $(DATA)/sim-shift/*.dish.yaml $(DATA)/sim-shift/*.dish.png; fi
+	if [ "$(SHIFT_DISH)" = truth ]; then $(BIN)/python scripts/true_dish.py $(DATA)/sim-shift; \
+	else rm -f $(DATA)/sim-shift/*.dish.yaml $(DATA)/sim-shift/*.dish.png; fi
 	$(MSX) localize-video $(DATA)/sim-shift/*.mp4 --model $(MODEL) --out-dir $(OUT)/eval-shift/poses
 	$(MSX) eval $(OUT)/eval-shift/poses/*.poses.h5 --labels $(DATA)/sim-shift/*.labels.h5 --out $(OUT)/eval-shift/report
+
+# The measuring stick for two models (docs/localizer.md, "Is one model better than another?"): MODEL on 160
+# short clips of each look (datasets/sim-rank.yaml, sim-rank-shift.yaml; each clip given its true dish),
+# a report per look in $(OUT)/rank/<model>/. Then `msx eval $(OUT)/rank/B/shift --compare $(OUT)/rank/A/shift`
+# says, per category, whether B beats A beyond clip-to-clip chance.
+RANK_OUT = $(OUT)/rank/$(notdir $(MODEL))
+rank: $(STAMP) ## Score MODEL on 2 x 160 short clips (training and held-out look), to compare models with msx eval --compare
+	$(MSX) simulate dataset --recipe datasets/sim-rank.yaml --out $(DATA)/sim-rank
+	$(MSX) simulate dataset --recipe datasets/sim-rank-shift.yaml --out $(DATA)/sim-rank-shift
+	$(BIN)/python scripts/true_dish.py $(DATA)/sim-rank $(DATA)/sim-rank-shift
+	$(MSX) localize-video $(DATA)/sim-rank/*.mp4 --model $(MODEL) --out-dir $(RANK_OUT)/train-look/poses
+	$(MSX) eval $(RANK_OUT)/train-look/poses/*.poses.h5 --labels $(DATA)/sim-rank/*.labels.h5 --out $(RANK_OUT)/train-look --no-plots
+	$(MSX) localize-video $(DATA)/sim-rank-shift/*.mp4 --model $(MODEL) --out-dir $(RANK_OUT)/shift/poses
+	$(MSX) eval $(RANK_OUT)/shift/poses/*.poses.h5 --labels $(DATA)/sim-rank-shift/*.labels.h5 --out $(RANK_OUT)/shift --no-plots
 
 SERVO_SEEDS ?= 1 2 3
 SERVO_RUN = $(MSX) servo --sim --path $(OUT)/servo/running.yaml
