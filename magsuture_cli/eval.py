@@ -135,7 +135,7 @@ def print_chance(by_key: dict, heads) -> None:
     """Each category's change with its 95% interval over the clips both reports scored (where there are two or more)."""
     from rich.table import Table
 
-    shown = [h for h in heads if h.metric in ("no_detection_rate", "incorrect_detection_rate", "rms_center_mm", "flip_rate")]
+    shown = [h for h in heads if h.metric in ("correct_rate", "no_detection_rate", "incorrect_detection_rate", "rms_center_mm", "flip_rate")]
     rows = [(key, diffs) for key, diffs in by_key.items() if any(d.n_clips for d in diffs.values())]
     if not rows or not shown:
         return
