@@ -131,7 +131,7 @@ def test_fine_tuning_keeps_the_encoder_and_the_bits_and_moves_the_decoder(tmp_pa
     train_model(ds, tmp_path / "tuned", tune)
     train_model(ds, tmp_path / "all", TrainConfig(**{**tune.__dict__, "fine_tune": "all"}))
     first, tuned, every = (load_model(tmp_path / n).eval() for n in ("first", "tuned", "all"))
-    moved = lambda a, b, part: max(float((p - dict(b.named_parameters())[n]).abs().max())  # noqa: E731
+    moved = lambda a, b, part: max(float((p - dict(b.named_parameters())[n]).detach().abs().max())  # noqa: E731
                                    for n, p in a.named_parameters() if n.startswith(part))
     assert moved(first, tuned, "encoder.") == 0.0 and moved(first, tuned, "classification_head.") == 0.0
     assert moved(first, tuned, "decoder.") > 1e-4
