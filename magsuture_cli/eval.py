@@ -115,9 +115,7 @@ def print_comparison(comparison, old_label: str) -> None:
                 cells.append("-")
                 continue
             delta = "" if not math.isfinite(d.delta) else f" ({d.delta * h.scale:+.{h.digits}f})"
-            colour = {"better": "green", "worse": "red"}.get(d.verdict)
-            text = f"{d.new * h.scale:.{h.digits}f}{delta}"
-            cells.append(f"[{colour}]{text}[/{colour}]" if colour else text)
+            cells.append(_coloured(f"{d.new * h.scale:.{h.digits}f}{delta}", d.verdict))
         table.add_row(name if scope != "overall" else "[bold]all[/bold]", pose, *cells)
     console.print(table)
     print_chance(by_key, heads)
@@ -129,6 +127,12 @@ def print_comparison(comparison, old_label: str) -> None:
     for label, keys in (("only in the new report", comparison.only_new), ("only in the old report", comparison.only_old)):
         if keys:
             console.print(f"[dim]{label}: {', '.join('/'.join(k for k in key if k) for key in keys)}[/dim]", highlight=False)
+
+
+def _coloured(text: str, verdict: str) -> str:
+    """``text`` in green where better, red where worse (rich markup)."""
+    colour = {"better": "green", "worse": "red"}.get(verdict)
+    return f"[{colour}]{text}[/{colour}]" if colour else text
 
 
 def print_chance(by_key: dict, heads) -> None:
@@ -149,9 +153,8 @@ def print_chance(by_key: dict, heads) -> None:
             if d is None or not (d.n_clips and math.isfinite(d.delta) and math.isfinite(d.low)):
                 cells.append("-")
                 continue
-            text = f"{d.delta * h.scale:+.{h.digits}f} [{d.low * h.scale:+.{h.digits}f}, {d.high * h.scale:+.{h.digits}f}]"
-            colour = {"better": "green", "worse": "red"}.get(d.verdict)
-            cells.append(f"[{colour}]{text}[/{colour}]" if colour else text)
+            cells.append(_coloured(f"{d.delta * h.scale:+.{h.digits}f} [{d.low * h.scale:+.{h.digits}f}, {d.high * h.scale:+.{h.digits}f}]",
+                                   d.verdict))
         n = max(d.n_clips for d in diffs.values())
         table.add_row(name if scope != "overall" else "[bold]all[/bold]", pose, str(n), *cells)
     _console().print(table)

@@ -20,6 +20,7 @@ RMS errors over correct detections (``rms_*``).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -88,6 +89,14 @@ def pooled(rows: Sequence[Mapping[str, Any]], metric: str) -> float:
     return float(_finish(metric, np.array([den.sum()]), np.array([num.sum()]))[0])
 
 
+@functools.lru_cache(maxsize=8)
+def _resample_counts(n: int, seed: int) -> np.ndarray:
+    """How often each of ``n`` clips is drawn in each resample, (RESAMPLES, n); the same draws for every metric."""
+    counts = np.random.default_rng(seed).multinomial(n, np.full(n, 1.0 / n), size=RESAMPLES).astype(float)
+    counts.flags.writeable = False
+    return counts
+
+
 def paired_interval(new_rows: Sequence[Mapping[str, Any]], old_rows: Sequence[Mapping[str, Any]], metric: str,
                     direction: int, *, seed: int = 0) -> Interval:
     """The change of pooled ``metric`` from ``old_rows`` to ``new_rows`` (the same clips, in the same order).
@@ -107,7 +116,7 @@ def paired_interval(new_rows: Sequence[Mapping[str, Any]], old_rows: Sequence[Ma
     dn, nn = _weights_and_values(new_rows, metric)
     do, no = _weights_and_values(old_rows, metric)
     old, new = pooled(old_rows, metric), pooled(new_rows, metric)
-    counts = np.random.default_rng(seed).multinomial(n, np.full(n, 1.0 / n), size=RESAMPLES).astype(float)
+    counts = _resample_counts(n, seed)
     diff = _finish(metric, counts @ dn, counts @ nn) - _finish(metric, counts @ do, counts @ no)
     diff = diff[np.isfinite(diff)]
     delta = new - old

@@ -391,9 +391,10 @@ def compare_reports(
             delta = b - a if math.isfinite(a) and math.isfinite(b) else math.nan
             d = Difference(r["scope"], r["name"], r.get("pose", ""), m, a, b, delta, _verdict(m, a, b, rel_tol, abs_tol))
             interval = chance.get(key(r), {}).get(m)
-            if interval is not None and interval.verdict and d.verdict in ("better", "worse", "same"):
-                d = replace(d, verdict=interval.verdict if d.verdict != "same" else "same", low=interval.low,
-                            high=interval.high, n_clips=interval.n_clips)
+            if interval is not None and interval.verdict and d.verdict in ("better", "worse"):
+                d = replace(d, verdict=interval.verdict, low=interval.low, high=interval.high, n_clips=interval.n_clips)
+            elif interval is not None and interval.verdict and d.verdict == "same":
+                d = replace(d, low=interval.low, high=interval.high, n_clips=interval.n_clips)
             diffs.append(d)
     return Comparison(
         kind=new.kind,
